@@ -1,0 +1,127 @@
+"""The Zenoh key scheme of a rig: the only module that builds or parses key expressions.
+
+Key space (``<rig_id>`` from config, default ``sim0``)::
+
+    rig/<rig_id>/cmd/hoist          controller -> gateway   hoist command
+    rig/<rig_id>/cmd/topdrive       controller -> gateway   top-drive command
+    rig/<rig_id>/cmd/estop          anyone allowed -> gateway  e-stop (latched)
+    rig/<rig_id>/cmd/reset          controller -> gateway   clear e-stop / faults
+    rig/<rig_id>/meas               gateway, one map per rig cycle
+    rig/<rig_id>/state/gateway      gateway health, >= 2 Hz
+    rig/<rig_id>/state/controller   controller state
+    rig/<rig_id>/alive/gateway      liveliness token
+    rig/<rig_id>/alive/controller   liveliness token
+    rig/<rig_id>/config/gateway     queryable: limits, rig id, DBC hash, versions
+    rig/<rig_id>/tare               queryable: re-zero the load cell (off bottom only)
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import zenoh
+
+from gateway.errors import ConfigError
+
+#: First chunk of every rigbus key.
+ROOT = "rig"
+#: Version of the key space and payload contract, published in ``config/gateway``.
+CONTRACT_VERSION = "v0"
+DEFAULT_RIG_ID = "sim0"
+_RIG_ID_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+def validate_rig_id(rig_id: str) -> str:
+    """Return ``rig_id`` if it is a single safe key chunk, else raise :class:`ConfigError`."""
+    if not isinstance(rig_id, str) or not _RIG_ID_RE.match(rig_id):
+        raise ConfigError(f"rig id {rig_id!r} must be 1-64 characters of [A-Za-z0-9_-]")
+    return rig_id
+
+
+@dataclass(frozen=True)
+class RigKeys:
+    """All key expressions of one rig."""
+
+    rig_id: str = DEFAULT_RIG_ID
+
+    def __post_init__(self) -> None:
+        validate_rig_id(self.rig_id)
+
+    def _key(self, suffix: str) -> str:
+        return str(zenoh.KeyExpr(f"{ROOT}/{self.rig_id}").join(suffix))
+
+    @property
+    def root(self) -> str:
+        return f"{ROOT}/{self.rig_id}"
+
+    @property
+    def everything(self) -> str:
+        """``rig/<id>/**``: all of the rig's keys (for recorders and monitors)."""
+        return self._key("**")
+
+    @property
+    def cmd_all(self) -> str:
+        return self._key("cmd/**")
+
+    @property
+    def cmd_hoist(self) -> str:
+        return self._key("cmd/hoist")
+
+    @property
+    def cmd_topdrive(self) -> str:
+        return self._key("cmd/topdrive")
+
+    @property
+    def cmd_estop(self) -> str:
+        return self._key("cmd/estop")
+
+    @property
+    def cmd_reset(self) -> str:
+        return self._key("cmd/reset")
+
+    @property
+    def meas(self) -> str:
+        return self._key("meas")
+
+    @property
+    def state_gateway(self) -> str:
+        return self._key("state/gateway")
+
+    @property
+    def state_controller(self) -> str:
+        return self._key("state/controller")
+
+    @property
+    def alive_gateway(self) -> str:
+        return self._key("alive/gateway")
+
+    @property
+    def alive_controller(self) -> str:
+        return self._key("alive/controller")
+
+    @property
+    def alive_all(self) -> str:
+        return self._key("alive/**")
+
+    @property
+    def config_gateway(self) -> str:
+        return self._key("config/gateway")
+
+    @property
+    def tare(self) -> str:
+        return self._key("tare")
+
+    def suffix(self, key: str) -> str | None:
+        """The part of ``key`` after ``rig/<id>/``, or None if the key is not this rig's."""
+        prefix = self.root + "/"
+        key = str(key)
+        return key[len(prefix):] if key.startswith(prefix) else None
+
+
+def parse_key(key: str) -> tuple[str, str]:
+    """Split ``rig/<id>/<suffix>`` into ``(rig_id, suffix)``; raise :class:`ConfigError` otherwise."""
+    parts = str(key).split("/", 2)
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ConfigError(f"key {key!r} is not in the rigbus key space {ROOT}/<rig_id>/...")
+    return validate_rig_id(parts[1]), parts[2]

@@ -1,0 +1,46 @@
+"""Shared fixtures: free loopback ports, Zenoh configs on loopback, unique virtual CAN channels."""
+
+from __future__ import annotations
+
+import socket
+import uuid
+from collections.abc import Callable
+
+import pytest
+import zenoh
+
+from gateway.zenoh_args import make_config
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+@pytest.fixture
+def zenoh_endpoint() -> str:
+    """A fresh ``tcp/127.0.0.1:<port>`` endpoint."""
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def zenoh_config() -> Callable[..., zenoh.Config]:
+    """Factory for loopback-only Zenoh configs (multicast scouting off, 1 s lease)."""
+
+    def factory(listen: list[str] | None = None, connect: list[str] | None = None, mode: str = "peer") -> zenoh.Config:
+        return make_config(mode=mode, listen=listen or [], connect=connect or [])
+
+    return factory
+
+
+@pytest.fixture
+def can_channel() -> str:
+    """A unique python-can virtual channel name (no cross-talk between tests)."""
+    return f"rigbus-test-{uuid.uuid4().hex[:12]}"
