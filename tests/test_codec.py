@@ -118,9 +118,11 @@ def test_counter_wraps_mod_256() -> None:
 @given(frame_id=st.integers(0, 0x7FF), data=st.binary(min_size=0, max_size=8))
 def test_garbage_frames_raise_only_frame_errors(frame_id: int, data: bytes) -> None:
     try:
-        CODEC.decode(frame_id, data)
+        frame = CODEC.decode(frame_id, data)
     except FrameError:
-        pass
+        return
+    # Anything that decodes must be a known, full-length frame with a valid CRC.
+    assert len(data) == 8 and data[-1] == crc8_sae_j1850(data[:-1]) and frame.frame_id == frame_id
 
 
 @settings(max_examples=500, deadline=None)
