@@ -1,0 +1,157 @@
+"""A Zenoh router in Python: one ``mode: router`` session that runs until SIGTERM/SIGINT.
+
+    python -m gateway.router --zenoh-config deploy/zenoh/rig/router.json5 [--listen ENDPOINT]
+
+The rig's router is where authentication (TLS/mTLS, usrpwd) and access control are enforced;
+its config file says how (``deploy/zenoh/templates/router.json5.in``). This module only opens
+the session, reports readiness (log line and, under systemd ``Type=notify``, ``READY=1`` plus
+watchdog pings), waits for a stop signal and closes the session. ``zenohd`` with the same
+json5 file is a drop-in alternative. It declares nothing itself: entities of the router's own
+session would bypass the access control.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import FrameType
+
+import zenoh
+
+from gateway.errors import ConfigError
+from gateway.zenoh_args import add_zenoh_arguments, make_config
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class RouterOptions:
+    """Where the router's config comes from (file first, then command-line endpoints)."""
+
+    zenoh_config: str | None = None
+    listen: Sequence[str] = ()
+    connect: Sequence[str] = ()
+    lease_ms: int | None = None
+
+
+class SystemdNotifier:
+    """sd_notify over ``$NOTIFY_SOCKET`` (no-op when not started by systemd ``Type=notify``)."""
+
+    def __init__(self, address: str | None = None) -> None:
+        self._address = address if address is not None else os.environ.get("NOTIFY_SOCKET", "")
+        if self._address.startswith("@"):  # abstract namespace socket
+            self._address = "\0" + self._address[1:]
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self._address)
+
+    def notify(self, state: str) -> None:
+        if not self._address:
+            return
+        try:
+            with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
+                sock.sendto(state.encode(), self._address)
+        except OSError as e:  # systemd gone or socket unreadable: the router keeps routing
+            logger.warning("sd_notify %r to %r failed: %s", state, self._address, e)
+
+
+def watchdog_interval_s(environ: dict[str, str] | None = None) -> float | None:
+    """Half of systemd's ``WATCHDOG_USEC`` in seconds, or None when the watchdog is off."""
+    env = os.environ if environ is None else environ
+    usec = env.get("WATCHDOG_USEC", "")
+    pid = env.get("WATCHDOG_PID", "")
+    if not usec.isdigit() or int(usec) <= 0 or (pid and pid != str(os.getpid())):
+        return None
+    return int(usec) / 2e6
+
+
+class Router:
+    """One router session; :meth:`run` blocks until :meth:`stop` (or a signal) is called."""
+
+    #: Period of the "still routing" debug log and the watchdog fallback, s.
+    HEARTBEAT_S = 5.0
+
+    def __init__(self, options: RouterOptions, notifier: SystemdNotifier | None = None) -> None:
+        self.options = options
+        self.notifier = notifier or SystemdNotifier()
+        self._stop = threading.Event()
+
+    def config(self) -> zenoh.Config:
+        """The router's ``zenoh.Config``; raises :class:`ConfigError` for unusable files."""
+        try:
+            conf = make_config(
+                mode="router",
+                listen=self.options.listen,
+                connect=self.options.connect,
+                config_file=self.options.zenoh_config,
+                lease_ms=self.options.lease_ms,
+            )
+        except (ValueError, OSError, zenoh.ZError) as e:
+            raise ConfigError(f"cannot build the router config from {self.options.zenoh_config!r}: {e}") from e
+        return conf
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        logger.info("router got %s, stopping", signal.Signals(signum).name)
+        self.stop()
+
+    def run(self) -> None:
+        conf = self.config()
+        try:
+            session = zenoh.open(conf)
+        except zenoh.ZError as e:
+            raise ConfigError(f"cannot open the router session: {e}") from e
+        with session:
+            listen = conf.get_json("listen/endpoints")
+            logger.info("router %s ready, listening on %s", session.info.zid(), listen)
+            self.notifier.notify("READY=1\nSTATUS=routing")
+            period_s = watchdog_interval_s() or self.HEARTBEAT_S
+            while not self._stop.wait(period_s):
+                self.notifier.notify("WATCHDOG=1")
+                logger.debug("router routing, %d routers connected", len(list(session.info.routers_zid())))
+            self.notifier.notify("STOPPING=1")
+        logger.info("router stopped")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m gateway.router", description=__doc__.splitlines()[0])
+    add_zenoh_arguments(parser)
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.mode not in (None, "router"):
+        sys.stderr.write(f"error: the router runs in mode router, not {args.mode}\n")
+        return 2
+    if args.multicast_scouting:
+        sys.stderr.write("error: the rig router never enables multicast scouting\n")
+        return 2
+    router = Router(RouterOptions(args.zenoh_config, args.listen, args.connect, args.lease_ms))
+    signal.signal(signal.SIGTERM, router.on_signal)
+    signal.signal(signal.SIGINT, router.on_signal)
+    try:
+        router.run()
+    except ConfigError as e:
+        if args.debug:
+            raise
+        sys.stderr.write(f"error: {e}\n")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
