@@ -1,0 +1,32 @@
+"""Public face of the extremum-seeking controllers: ``Sample``, ``Setpoint``, ``WobSeeker``, ``WobRpmSeeker``.
+
+Other programs import only this module::
+
+    from controller.es import Sample, WobRpmSeeker
+    seeker = WobRpmSeeker.article3(wob0=8000, rpm0=60)
+    setpoint = seeker.step(Sample(wob=..., rpm=..., torque=..., rop=...), dt=1.0)
+
+See :mod:`controller.wob_seeker` (Articles 1-2) and :mod:`controller.wob_rpm_seeker` (Article 3,
+including the exact reference-procedure mapping) for the algorithms.
+"""
+
+from __future__ import annotations
+
+from controller.classical import ClassicalEs
+from controller.constraints import AprioriLimits, ReactiveReset
+from controller.sample import Sample, SeekerState, Setpoint
+from controller.wob_rpm_seeker import WobRpmSeeker, WobRpmSeekerConfig
+from controller.wob_seeker import WobSeeker, WobSeekerConfig
+
+__all__ = [
+    "AprioriLimits",
+    "ClassicalEs",
+    "ReactiveReset",
+    "Sample",
+    "SeekerState",
+    "Setpoint",
+    "WobRpmSeeker",
+    "WobRpmSeekerConfig",
+    "WobSeeker",
+    "WobSeekerConfig",
+]

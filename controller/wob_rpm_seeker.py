@@ -1,0 +1,271 @@
+"""Two-variable (WOB + RPM) extremum seeker minimising MSE, Article 3 (Eq. 7-20, Table 3) and models.md Section 1.
+
+Loop per call of :meth:`WobRpmSeeker.step` (``dt`` seconds after the previous one):
+
+1. ``J = MSE*(1 + rho*max(0, ROP - ROP_lim)/ROP_lim)`` from the sample (Eq. 6, 13);
+2. push ``(WOB, RPM, T, J)`` into the ``P_wob/dt``-sample window; ``T_avg`` = window mean;
+3. once the window since the first ``step`` is full: least squares of J on ``[1, WOB, RPM]``
+   (measured values) -> ``g_wob, g_rpm`` (Eq. 9-10), of T on ``[1, WOB]`` -> ``g_T`` (Eq. 14-15);
+   ``adapt = gamma*sat(g - k, sigma)*dt`` (Eq. 11-12);
+4. predictive gate (Eq. 16), reactive PI (Eq. 17-20), a-priori limits (Section 3.2.3);
+5. ``WOB_0 -= adapt_wob + lambda``, ``RPM_0 -= adapt_rpm``; setpoints ``base + A*sq`` (Eq. 7-8),
+   WOB and RPM square waves in phase, ``P_wob = 2*P_rpm`` (Appendix A).
+
+Mapping to the reference procedure (models.md Section 1), for ``WobRpmSeeker.article3(wob0, rpm0,
+reference=True)`` driven with ``dt = 1``: at loop index ``i`` the plant applies the setpoint
+produced at ``i - 1`` (the initial values for ``i <= 61``), computes ``ROP, T``, and the harness
+calls ``observe(Sample(WOB, RPM, T, ROP), 1.0)`` for ``i = 1..60`` and
+``setpoint = step(Sample(...), 1.0)`` for ``i >= 61``; ``setpoint.wob`` / ``.rpm`` are the
+reference's ``WOB_SP`` / ``RPM_SP`` at ``i``, applied by the actuators at ``i + 1``. The seeker's
+step count ``n = i - 60`` gives ``sq(i, 60, P) = +1`` iff ``n mod P < P/2``, and adaptation runs
+for ``n > 120``, i.e. ``i > 180``.
+
+The reference variant differs from the product default (thesis text) in: the reactive integral
+``Psi`` is never reset, the reactive branch also freezes RPM adaptation, the predictive gate blocks
+in both directions with ``>``, windows start filled with zeros, and ``J`` uses the reference
+arithmetic for Eq. (13).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
+from controller.excitation import SquareWave
+from controller.lsq import SlidingMoments
+from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
+from controller.sample import Sample, SeekerState, Setpoint
+from controller.saturation import sat
+from gateway.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+_WOB, _RPM, _T, _J = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class WobRpmSeekerConfig:
+    """Tuning of :class:`WobRpmSeeker`; defaults are Article 3 Table 3 (units in the names)."""
+
+    wob0_kg: float
+    rpm0: float
+    amplitude_wob_kg: float = 200.0
+    amplitude_rpm: float = 2.0
+    period_wob_s: float = 120.0
+    period_rpm_s: float = 60.0
+    #: gamma_wob, kg/s: maximal WOB adaptation rate (Eq. 11a).
+    gain_wob_kg_s: float = 2.5
+    #: gamma_rpm, rpm/s (Eq. 11b).
+    gain_rpm_s: float = 0.02
+    k_wob_mpa_per_kg: float = 0.001
+    k_rpm_mpa_per_rpm: float = 0.05
+    sigma_wob_mpa_per_kg: float = 0.002
+    sigma_rpm_mpa_per_rpm: float = 0.1
+    #: Nominal sample interval, s; sets the window length ``P_wob/dt`` in samples.
+    dt_s: float = 1.0
+    bit_diameter_in: float = 12.25
+    rop_limit_m_h: float = math.inf
+    rho: float = 0.1
+    torque_limit_nm: float = math.inf
+    safety_factor: float = 2.0
+    kp_kg_per_nm: float = 0.05
+    ki_kg_per_nm_s: float = 0.001
+    reactive_reset: ReactiveReset = ReactiveReset.AFTER_RECOVERY
+    freeze_rpm_on_reactive: bool = False
+    limits: AprioriLimits = field(default_factory=AprioriLimits)
+    reference: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f'Expected WobRpmSeeker "{name}" to be a finite value > 0, but got {value!r}.')
+        if round(self.period_wob_s / self.dt_s) < 4:
+            raise ConfigError(f"WOB period {self.period_wob_s} s is shorter than 4 samples of {self.dt_s} s")
+
+    @property
+    def window_samples(self) -> int:
+        """Least-squares window length: one WOB period, ``P_wob/dt`` samples."""
+        return int(round(self.period_wob_s / self.dt_s))
+
+
+class WobRpmSeeker:
+    """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
+
+    #: Relative deviation of ``dt`` from the nominal ``dt_s`` above which a warning is logged (once).
+    DT_WARN_RTOL = 0.05
+
+    def __init__(self, config: WobRpmSeekerConfig) -> None:
+        self.config = config
+        self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
+        self._sq_wob = SquareWave(config.amplitude_wob_kg, config.period_wob_s)
+        self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s)
+        self._gate = PredictiveGate(
+            config.torque_limit_nm,
+            config.amplitude_wob_kg,
+            config.safety_factor,
+            only_increases=not config.reference,
+            strict=config.reference,
+        )
+        self._dt_warned = False
+        self.reset()
+
+    # --- presets -------------------------------------------------------------------------------
+    @classmethod
+    def article3(
+        cls, wob0: float = 8000.0, rpm0: float = 60.0, *, reference: bool = False, **overrides: Any
+    ) -> WobRpmSeeker:
+        """Article 3 Table 3 tuning (12 1/4 in bit, dt = 1 s). ``reference=True`` reproduces models.md Section 1.
+
+        Keyword overrides are :class:`WobRpmSeekerConfig` fields, e.g. ``torque_limit_nm=10000``,
+        ``rop_limit_m_h=20``, ``limits=AprioriLimits(wob_max_kg=20000)``.
+        """
+        base = WobRpmSeekerConfig(wob0_kg=wob0, rpm0=rpm0)
+        if reference:
+            base = replace(base, reference=True, reactive_reset=ReactiveReset.NEVER, freeze_rpm_on_reactive=True)
+        try:
+            return cls(replace(base, **overrides))
+        except TypeError as e:
+            raise ConfigError(f"unknown WobRpmSeeker option: {e}") from e
+
+    # --- public API ----------------------------------------------------------------------------
+    def reset(self, wob0: float | None = None, rpm0: float | None = None) -> None:
+        """Empty the windows and restart the excitation at the given (or configured) bases."""
+        c = self.config
+        self.wob0 = float(c.wob0_kg if wob0 is None else wob0)
+        self.rpm0 = float(c.rpm0 if rpm0 is None else rpm0)
+        self._window = SlidingMoments(4, c.window_samples, prefill_zeros=c.reference)
+        self._reactive = ReactivePI(
+            c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset, reference_arithmetic=c.reference
+        )
+        self._steps = 0
+        self._tau_s = 0.0
+        self._g_wob = self._g_rpm = self._g_t = 0.0
+        self._state = SeekerState()
+        self._rejected = 0
+
+    @property
+    def state(self) -> SeekerState:
+        """Telemetry after the last call."""
+        return self._state
+
+    @property
+    def window_samples(self) -> int:
+        return self._window.window
+
+    def objective(self, sample: Sample) -> float:
+        """``J`` of this sample: MSE (Eq. 6) with the ROP-limit modification (Eq. 13); ``inf`` if ROP <= 0."""
+        c = self.config
+        mse = mse_mpa(sample.wob, sample.rpm, sample.torque, sample.rop, self._area_mm2)
+        if not math.isfinite(mse):
+            return mse
+        if c.reference:
+            return reference_rop_limit_mse(mse, sample.rop, c.rop_limit_m_h)
+        return rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho)
+
+    def observe(self, sample: Sample, dt: float) -> None:
+        """Record a sample into the windows without exciting or adapting (ramp-up, reference i = 1..60)."""
+        self._check_dt(dt)
+        j = self.objective(sample)
+        if not math.isfinite(j):
+            self._reject(sample, "observe")
+            return
+        self._window.push((sample.wob, sample.rpm, sample.torque, j))
+        self._state = replace(self._state, objective=j, t_avg=self._window.mean(_T))
+
+    def step(self, sample: Sample, dt: float) -> Setpoint:
+        """Record ``sample`` (measured ``dt`` s after the previous call), adapt, and return the next setpoint."""
+        c = self.config
+        self._check_dt(dt)
+        self._steps += 1
+        self._tau_s += dt
+        j = self.objective(sample)
+        valid = math.isfinite(j)
+        if valid:
+            self._window.push((sample.wob, sample.rpm, sample.torque, j))
+        else:
+            self._reject(sample, "step")
+        t_avg = self._window.mean(_T)
+        adapt_wob = adapt_rpm = 0.0
+        adapting = False
+        if valid and self._steps > self._window.window:
+            fit_j = self._window.slopes(_J, (_WOB, _RPM))
+            fit_t = self._window.slopes(_T, (_WOB,))
+            if fit_j is not None:
+                self._g_wob, self._g_rpm = fit_j
+                adapting = True
+                if c.reference:
+                    adapt_wob = sat(self._g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s
+                    adapt_rpm = sat(self._g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s
+                else:
+                    adapt_wob = sat(self._g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
+                    adapt_rpm = sat(self._g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
+            if fit_t is not None:
+                self._g_t = fit_t[0]
+        # Adaptation is subtracted (descent on J): adapt_wob < 0 means the WOB base increases.
+        predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=adapt_wob < 0.0)
+        if predictive:
+            adapt_wob = 0.0
+        lam = self._reactive.update(sample.torque, dt)
+        if self._reactive.active:
+            adapt_wob = 0.0
+            if c.freeze_rpm_on_reactive:
+                adapt_rpm = 0.0
+        limited_wob = -c.limits.allow_wob(self.wob0, c.amplitude_wob_kg, -adapt_wob)
+        limited_rpm = -c.limits.allow_rpm(self.rpm0, c.amplitude_rpm, -adapt_rpm)
+        apriori = limited_wob != adapt_wob or limited_rpm != adapt_rpm
+        adapt_wob, adapt_rpm = limited_wob, limited_rpm
+        self.wob0 -= adapt_wob + lam
+        self.rpm0 -= adapt_rpm
+        if not c.reference:
+            self.wob0 = c.limits.clamp_wob(self.wob0)
+            self.rpm0 = c.limits.clamp_rpm(self.rpm0)
+        d_wob = self._sq_wob(self._tau_s)
+        d_rpm = self._sq_rpm(self._tau_s)
+        wob_sp = self.wob0 + d_wob
+        rpm_sp = self.rpm0 + d_rpm
+        if not c.reference:
+            wob_sp = c.limits.clamp_wob(wob_sp)
+            rpm_sp = c.limits.clamp_rpm(rpm_sp)
+        self._state = SeekerState(
+            steps=self._steps,
+            objective=j,
+            g_wob=self._g_wob,
+            g_rpm=self._g_rpm,
+            g_torque=self._g_t,
+            t_avg=t_avg,
+            adapt_wob=-adapt_wob,
+            adapt_rpm=-adapt_rpm,
+            penalty_kg=lam,
+            psi_nm=self._reactive.psi_nm,
+            excitation_wob=d_wob,
+            excitation_rpm=d_rpm,
+            adapting=adapting,
+            predictive_active=predictive,
+            reactive_active=self._reactive.active,
+            rop_limit_active=sample.rop > c.rop_limit_m_h,
+            apriori_active=apriori,
+            rejected_samples=self._rejected,
+        )
+        return Setpoint(wob=wob_sp, rpm=rpm_sp, wob0=self.wob0, rpm0=self.rpm0)
+
+    # --- internals -----------------------------------------------------------------------------
+    def _check_dt(self, dt: float) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        if not self._dt_warned and abs(dt - self.config.dt_s) > self.DT_WARN_RTOL * self.config.dt_s:
+            self._dt_warned = True
+            logger.warning(
+                "seeker driven at dt=%.4g s but tuned for dt_s=%.4g s; window stays %d samples",
+                dt,
+                self.config.dt_s,
+                self._window.window,
+            )
+
+    def _reject(self, sample: Sample, where: str) -> None:
+        self._rejected += 1
+        level = logging.WARNING if self._rejected == 1 else logging.DEBUG
+        logger.log(level, "%s: objective undefined for %s, sample dropped (%d so far)", where, sample, self._rejected)

@@ -1,0 +1,235 @@
+"""Single-variable WOB extremum seeker maximising ``J = ROP - mu*WOB`` (Articles 1-2: Eq. 2-15).
+
+Per :meth:`WobSeeker.step` (``dt`` seconds after the previous call):
+
+1. ``J = ROP*rop_scale - mu*WOB`` (Eq. 2); ``rop_scale`` converts the sample's m/h into the unit
+   ``mu`` is tuned in (lab: cm/min, so ``rop_scale = 100/60``);
+2. push ``(WOB, T, J)`` into a ``P/dt``-sample window (Eq. 6, 9);
+3. once the window since the first ``step`` is full: ``a = dJ/dWOB`` and ``alpha = dT/dWOB`` by
+   least squares on the measured WOB (Eq. 6-7, 9-10); ``WOB_0 += gamma*a*dt`` (Eq. 8);
+4. predictive gate (Eq. 11, Article 2 form: only blocks increases), reactive PI on a short torque
+   average (Eq. 12-14), a-priori WOB limits;
+5. ``WOB_0 -= lambda`` (Eq. 15, applied every step so the reduction persists after recovery);
+   setpoint ``WOB_0 + A*sq(t)`` (Eq. 4-5); RPM stays at the configured value.
+
+Gains: ``gamma`` is per second (Eq. 8). Table 1 of Article 2 lists 0.006 kg^2/cm, which gives the
+reported speed when applied once per 50 Hz sample (models.md Section 2), i.e. gamma = 0.3 per
+second at dt = 0.02 s - that is what :meth:`WobSeeker.article2_lab` configures.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
+from controller.estimators import MovingAverage
+from controller.excitation import SquareWave
+from controller.lsq import SlidingMoments
+from controller.objectives import rop_minus_mu_wob
+from controller.sample import Sample, SeekerState, Setpoint
+from gateway.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+_WOB, _T, _J = 0, 1, 2
+
+#: cm/min per m/h (the lab tunes mu in cm/min/kg).
+CM_MIN_PER_M_H = 100.0 / 60.0
+
+
+@dataclass(frozen=True)
+class WobSeekerConfig:
+    """Tuning of :class:`WobSeeker` (units in the names; ``J`` unit = ROP unit after ``rop_scale``)."""
+
+    wob0_kg: float
+    rpm: float
+    amplitude_kg: float
+    period_s: float
+    #: mu of Eq. (2), J-unit per kg (lab: cm/min/kg; full scale: m/h/kg).
+    mu: float
+    #: gamma of Eq. (8), kg^2 per J-unit per s.
+    gain: float
+    #: Nominal sample interval, s; sets the window length ``P/dt``.
+    dt_s: float
+    #: Multiplies the sample's ROP (m/h) into the J unit.
+    rop_scale: float = 1.0
+    torque_limit_nm: float = math.inf
+    safety_factor: float = 3.0
+    kp_kg_per_nm: float = 0.5
+    ki_kg_per_nm_s: float = 0.25
+    reactive_reset: ReactiveReset = ReactiveReset.AFTER_RECOVERY
+    #: Torque averaging for the reactive constraint, s (Article 1: T_avg over 5 s); 0 = raw torque.
+    reactive_avg_s: float = 5.0
+    limits: AprioriLimits = field(default_factory=AprioriLimits)
+
+    def __post_init__(self) -> None:
+        for name in ("period_s", "dt_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f'Expected WobSeeker "{name}" to be a finite value > 0, but got {value!r}.')
+        if round(self.period_s / self.dt_s) < 4:
+            raise ConfigError(f"excitation period {self.period_s} s is shorter than 4 samples of {self.dt_s} s")
+
+    @property
+    def window_samples(self) -> int:
+        return int(round(self.period_s / self.dt_s))
+
+
+class WobSeeker:
+    """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
+
+    #: Relative deviation of ``dt`` from ``dt_s`` above which a warning is logged (once).
+    DT_WARN_RTOL = 0.05
+
+    def __init__(self, config: WobSeekerConfig) -> None:
+        self.config = config
+        self._sq = SquareWave(config.amplitude_kg, config.period_s)
+        self._gate = PredictiveGate(config.torque_limit_nm, config.amplitude_kg, config.safety_factor)
+        self._dt_warned = False
+        self.reset()
+
+    # --- presets -------------------------------------------------------------------------------
+    @classmethod
+    def _preset(cls, base: WobSeekerConfig, overrides: dict[str, Any]) -> WobSeeker:
+        try:
+            return cls(replace(base, **overrides))
+        except TypeError as e:
+            raise ConfigError(f"unknown WobSeeker option: {e}") from e
+
+    @classmethod
+    def article2_lab(cls, wob0: float = 15.0, **overrides: Any) -> WobSeeker:
+        """Article 2 Table 1 (lab rig, 50 Hz): A = 2.5 kg, P = 40 s, mu = 0.1 cm/min/kg, gamma 0.006 per sample.
+
+        Constraint defaults are Experiment 2's (``K_P = 0.004 kg/Nm``, ``K_I = 0.01 kg/Nm/s``,
+        SF = 3) with no torque limit; pass ``torque_limit_nm=4.5`` to enable them.
+        """
+        base = WobSeekerConfig(
+            wob0_kg=wob0, rpm=200.0, amplitude_kg=2.5, period_s=40.0, mu=0.1, gain=0.006 / 0.02, dt_s=0.02,
+            rop_scale=CM_MIN_PER_M_H, kp_kg_per_nm=0.004, ki_kg_per_nm_s=0.01, reactive_avg_s=1.0,
+            limits=AprioriLimits(wob_min_kg=0.0, wob_max_kg=50.0),
+        )  # fmt: skip
+        return cls._preset(base, overrides)
+
+    @classmethod
+    def article2_openlab(cls, wob0: float = 7000.0, **overrides: Any) -> WobSeeker:
+        """Article 2 Table 2 (OpenLab 12 1/4 in): A = 500 kg, P = 180 s, mu = 0.0035 m/h/kg, gamma = 1500, dt = 0.1 s.
+
+        The article does not list K_P/K_I for OpenLab; Article 1's 0.5 kg/Nm and 0.25 kg/Nm/s are used.
+        """
+        base = WobSeekerConfig(
+            wob0_kg=wob0, rpm=100.0, amplitude_kg=500.0, period_s=180.0, mu=0.0035, gain=1500.0, dt_s=0.1,
+        )  # fmt: skip
+        return cls._preset(base, overrides)
+
+    @classmethod
+    def article1(cls, wob0: float = 2000.0, *, noisy: bool = False, **overrides: Any) -> WobSeeker:
+        """Article 1 Table 1 (OpenLab 8 1/2 in): A = 200 kg, P = 240 s, mu = 0.005 m/h/kg, dt = 1 s.
+
+        gamma = 400 kg^2*h/m/s (Sims 1-2) or 250 with ``noisy=True`` (Sims 3-4); K_P 0.5, K_I 0.25,
+        SF 3, 5 s torque average; the integral is never reset (Eq. 13).
+        """
+        base = WobSeekerConfig(
+            wob0_kg=wob0, rpm=150.0, amplitude_kg=200.0, period_s=240.0, mu=0.005,
+            gain=250.0 if noisy else 400.0, dt_s=1.0, reactive_reset=ReactiveReset.NEVER,
+        )  # fmt: skip
+        return cls._preset(base, overrides)
+
+    # --- public API ----------------------------------------------------------------------------
+    def reset(self, wob0: float | None = None) -> None:
+        """Empty the windows and restart the excitation at the given (or configured) base WOB."""
+        c = self.config
+        self.wob0 = float(c.wob0_kg if wob0 is None else wob0)
+        self._window = SlidingMoments(3, c.window_samples)
+        self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
+        self._reactive = ReactivePI(c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset)
+        self._steps = 0
+        self._tau_s = 0.0
+        self._g_wob = self._g_t = 0.0
+        self._rejected = 0
+        self._state = SeekerState()
+
+    @property
+    def state(self) -> SeekerState:
+        return self._state
+
+    @property
+    def window_samples(self) -> int:
+        return self._window.window
+
+    def objective(self, sample: Sample) -> float:
+        """``J = ROP*rop_scale - mu*WOB`` (Eq. 2)."""
+        return rop_minus_mu_wob(sample.rop * self.config.rop_scale, sample.wob, self.config.mu)
+
+    def observe(self, sample: Sample, dt: float) -> None:
+        """Record a sample into the windows without exciting or adapting (ramp-up, constant-WOB drilling)."""
+        self._check_dt(dt)
+        j = self.objective(sample)
+        self._window.push((sample.wob, sample.torque, j))
+        self._torque_avg.push(sample.torque)
+        self._state = replace(self._state, objective=j, t_avg=self._window.mean(_T))
+
+    def step(self, sample: Sample, dt: float) -> Setpoint:
+        """Record ``sample`` (measured ``dt`` s after the previous call), adapt, and return the next setpoint."""
+        c = self.config
+        self._check_dt(dt)
+        self._steps += 1
+        self._tau_s += dt
+        j = self.objective(sample)
+        self._window.push((sample.wob, sample.torque, j))
+        t_filt = self._torque_avg.push(sample.torque)
+        t_avg = self._window.mean(_T)
+        delta = 0.0
+        adapting = False
+        if self._steps > self._window.window:
+            fit_j = self._window.slopes(_J, (_WOB,))
+            fit_t = self._window.slopes(_T, (_WOB,))
+            if fit_j is not None:
+                self._g_wob = fit_j[0]
+                adapting = True
+                delta = c.gain * self._g_wob * dt
+            if fit_t is not None:
+                self._g_t = fit_t[0]
+        predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=delta > 0.0)
+        if predictive:
+            delta = 0.0
+        lam = self._reactive.update(t_filt, dt)
+        if self._reactive.active:
+            delta = 0.0
+        limited = c.limits.allow_wob(self.wob0, c.amplitude_kg, delta)
+        apriori = limited != delta
+        delta = limited
+        self.wob0 = c.limits.clamp_wob(self.wob0 + delta - lam)
+        d = self._sq(self._tau_s)
+        wob_sp = c.limits.clamp_wob(self.wob0 + d)
+        self._state = SeekerState(
+            steps=self._steps,
+            objective=j,
+            g_wob=self._g_wob,
+            g_torque=self._g_t,
+            t_avg=t_avg,
+            adapt_wob=delta,
+            penalty_kg=lam,
+            psi_nm=self._reactive.psi_nm,
+            excitation_wob=d,
+            adapting=adapting,
+            predictive_active=predictive,
+            reactive_active=self._reactive.active,
+            apriori_active=apriori,
+            rejected_samples=self._rejected,
+        )
+        return Setpoint(wob=wob_sp, rpm=c.rpm, wob0=self.wob0, rpm0=c.rpm)
+
+    def _check_dt(self, dt: float) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        if not self._dt_warned and abs(dt - self.config.dt_s) > self.DT_WARN_RTOL * self.config.dt_s:
+            self._dt_warned = True
+            logger.warning(
+                "seeker driven at dt=%.4g s but tuned for dt_s=%.4g s; window stays %d samples",
+                dt,
+                self.config.dt_s,
+                self._window.window,
+            )
