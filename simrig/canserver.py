@@ -1,0 +1,87 @@
+"""Host a python-can-remote server on its own virtual CAN bus, in-process (no kernel CAN needed).
+
+Clients in other processes open ``can.Bus(interface="remote", channel=server.url)``; the rig
+node in this process opens ``can.Bus(interface="virtual", channel=server.channel)``. Each
+websocket client gets its own virtual bus on that channel inside the server, so every frame
+reaches every client and the node.
+
+Rough edges of python-can-remote (``../shared/models.md`` §3): it binds 0.0.0.0 unless told
+otherwise (we bind 127.0.0.1 by default), clients never reconnect, and a dead server makes
+their next send vanish silently. Stopping the server closes the listening socket; connected
+client threads are daemons and end with the process.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+from dataclasses import dataclass, field
+
+from can_remote.server import RemoteServer
+
+from gateway.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+#: Default bind address: loopback only.
+DEFAULT_HOST = "127.0.0.1"
+
+
+@dataclass
+class CanServer:
+    """A running python-can-remote server. ``url`` is what remote clients use as channel."""
+
+    host: str
+    port: int
+    channel: str
+    _server: RemoteServer = field(repr=False)
+    _thread: threading.Thread = field(repr=False)
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}/"
+
+    def stop(self) -> None:
+        """Stop serving and close the listening socket (idempotent)."""
+        if self._thread.is_alive():
+            self._server.shutdown()
+            self._thread.join(timeout=5.0)
+        self._server.server_close()
+        logger.info("python-can-remote server %s stopped", self.url)
+
+    def __enter__(self) -> CanServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``:PORT``, ``PORT``) -> (host, port); the host defaults to loopback."""
+    host, sep, port_text = text.rpartition(":")
+    if not sep:
+        host, port_text = "", text
+    host = host.strip("[]") or DEFAULT_HOST
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ConfigError(f'Expected HOST:PORT for the CAN server, got "{text}"') from None
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"CAN server port must be in [0, 65535], got {port}")
+    return host, port
+
+
+def start_can_server(host: str = DEFAULT_HOST, port: int = 0, channel: str | None = None) -> CanServer:
+    """Start a server on ``host:port`` (port 0 picks a free one) wrapping virtual ``channel``."""
+    channel = channel or f"rigbus-simrig-{uuid.uuid4().hex[:12]}"
+    try:
+        server = RemoteServer(host, port, channel=channel, interface="virtual")
+    except OSError as e:
+        raise ConfigError(f"Cannot start the CAN server on {host}:{port}: {e}") from e
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1},
+                              name=f"can-remote-{server.server_port}", daemon=True)
+    thread.start()
+    bound_host = server.server_address[0]
+    logger.info("python-can-remote server on ws://%s:%d/ (virtual channel %s)", bound_host, server.server_port, channel)
+    return CanServer(str(bound_host), int(server.server_port), channel, server, thread)

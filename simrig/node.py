@@ -1,0 +1,278 @@
+"""The simulated rig as a CAN node: commands in, measurement frames out, drive-like timeouts.
+
+:class:`SimRigNode` wraps a :class:`~simrig.plant.LabRig` on any python-can bus. One
+:meth:`~SimRigNode.step` is one 20 ms rig step: drain the received frames (non-blocking)
+through the strict codec, apply the commands, run the command watchdogs, step the physics and
+send the frames that are due per their DBC cycle time (RIG_CLOCK every step). It never sleeps;
+:meth:`~SimRigNode.run` paces it to wall time × ``speed``.
+
+Behaviour a gateway can rely on (rig.dbc documents it):
+
+* HOIST_CMD / TOPDRIVE_CMD: ``enable`` 1 runs the drive, 0 stops it (hoist: velocity 0 at once;
+  top drive: ramp to 0). A rising edge of ``reset`` clears that drive's latched faults and, once
+  the e-stop is released, its ESTOP state.
+* No valid HOIST_CMD (TOPDRIVE_CMD) for more than ``COMMAND_TIMEOUT_S`` of rig time after the
+  first one: the hoist holds (velocity 0) / the top drive ramps to 0, and fault bit
+  ``comm_timeout`` latches (state FAULT) until a reset. The watchdog re-arms with the next
+  valid frame.
+* Frames that fail the codec (unknown id, DLC, CRC, range, replayed counter) are counted by
+  kind in :attr:`counters` and ignored. A lost link (python-can-remote server gone) is logged
+  and counted; the physics keeps running and the watchdogs stop the drives.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import can
+
+from gateway.codec import CounterTracker, DecodedFrame, RigCodec, TxCounter
+from gateway.errors import ConfigError, FrameError, LinkError
+from simrig.plant import LabRig
+
+try:  # python-can-remote raises its own exceptions when the websocket dies
+    from can_remote.protocol import RemoteError
+    from can_remote.websocket import WebsocketClosed
+
+    _REMOTE_ERRORS: tuple[type[BaseException], ...] = (RemoteError, WebsocketClosed)
+except ImportError:  # pragma: no cover - python-can-remote is a dependency
+    _REMOTE_ERRORS = ()
+
+logger = logging.getLogger(__name__)
+
+#: Per-frame log level, below DEBUG (python-can's RECV_LOGGING_LEVEL).
+FRAME_LOG_LEVEL = 9
+_LINK_ERRORS: tuple[type[BaseException], ...] = (can.CanError, OSError, *_REMOTE_ERRORS)
+
+
+@dataclass
+class NodeCounters:
+    """Frame statistics of a :class:`SimRigNode`."""
+
+    rx_frames: int = 0
+    rx_commands: int = 0
+    rx_foreign: int = 0  # valid rig frames that are not commands (another node's status)
+    missed_commands: int = 0  # counter gaps in accepted commands
+    tx_frames: int = 0
+    tx_errors: int = 0
+    link_errors: int = 0
+    bad_frames: Counter[str] = field(default_factory=Counter)  # by error class name
+    command_timeouts: Counter[str] = field(default_factory=Counter)  # by drive
+
+    @property
+    def bad_total(self) -> int:
+        return sum(self.bad_frames.values())
+
+
+class SimRigNode:
+    """A :class:`LabRig` speaking rig.dbc on ``bus``."""
+
+    #: Rig time per step, s (the rig's 50 Hz control rate).
+    STEP_S = 0.02
+    #: Rig time without a valid command frame after which a drive stops and faults, s.
+    COMMAND_TIMEOUT_S = 0.100
+    #: Frames drained per step at most (bounds a step when the bus floods).
+    MAX_RX_PER_STEP = 1000
+    #: Wall-time lag after which :meth:`run` stops trying to catch up, s.
+    MAX_LAG_S = 0.25
+    #: Minimum rig time between two log lines about a lost link, s.
+    LINK_LOG_INTERVAL_S = 5.0
+    COMMANDS = ("HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD")
+    STATUS = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL", "PUMP_STATUS")
+
+    def __init__(self, bus: can.BusABC, rig: LabRig, codec: RigCodec | None = None, speed: float = 1.0) -> None:
+        if not speed > 0.0:
+            raise ConfigError(f"speed must be > 0, got {speed}")
+        self.bus = bus
+        self.rig = rig
+        self.codec = codec if codec is not None else RigCodec()
+        self.speed = float(speed)
+        self.counters = NodeCounters()
+        self.steps = 0
+        self._tx = TxCounter()
+        self._tracker = CounterTracker()
+        self._cmd_ids = {self.codec.frame_id(n): n for n in self.COMMANDS}
+        self._cycle_steps = {n: max(1, round(self.codec.cycle_time_s(n) / self.STEP_S)) for n in self.STATUS}
+        self._ranges = {
+            (m.name, s.name): (float(s.minimum), float(s.maximum))
+            for m in self.codec.database.messages
+            for s in m.signals
+            if s.minimum is not None and s.maximum is not None
+        }
+        self._last_cmd_t: dict[str, float | None] = {"HOIST_CMD": None, "TOPDRIVE_CMD": None}
+        self._reset_bit = {"HOIST_CMD": False, "TOPDRIVE_CMD": False}
+        self._last_link_log_t = -float("inf")
+
+    @property
+    def rig_time_s(self) -> float:
+        return self.rig.t_s
+
+    # --- e-stop input ------------------------------------------------------------------------
+    def press_estop(self) -> None:
+        """Press the rig's e-stop: both axes stop at once, drives go to ESTOP."""
+        logger.warning("e-stop pressed at rig time %.3f s", self.rig.t_s)
+        self.rig.set_estop(True)
+
+    def release_estop(self) -> None:
+        """Release the e-stop; the drives stay in ESTOP until each gets a reset."""
+        logger.info("e-stop released at rig time %.3f s", self.rig.t_s)
+        self.rig.set_estop(False)
+
+    # --- one rig step ------------------------------------------------------------------------
+    def step(self) -> None:
+        """Receive, apply commands, watchdogs, physics, transmit. Never blocks."""
+        t = self.rig.t_s
+        self._receive(t)
+        self._watchdogs(t)
+        self.rig.step(self.STEP_S)
+        self._transmit()
+        self.steps += 1
+
+    def _receive(self, t: float) -> None:
+        for _ in range(self.MAX_RX_PER_STEP):
+            try:
+                msg = self._recv()
+            except LinkError as e:
+                self._link_lost("receive", e)
+                return
+            if msg is None:
+                return
+            self.counters.rx_frames += 1
+            try:
+                frame = self.codec.decode_message(msg)
+                name = self._cmd_ids.get(frame.frame_id)
+                if name is None:
+                    self.counters.rx_foreign += 1
+                    continue
+                self.counters.missed_commands += self._tracker.check(frame)
+            except FrameError as e:
+                self.counters.bad_frames[type(e).__name__] += 1
+                logger.debug("dropped frame 0x%03X at rig time %.3f s: %s", msg.arbitration_id, t, e)
+                continue
+            logger.log(FRAME_LOG_LEVEL, "rx %s %s", name, frame.signals)
+            self.counters.rx_commands += 1
+            self._apply(name, frame, t)
+
+    def _recv(self) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout=0.0)
+        except _LINK_ERRORS as e:
+            raise LinkError(f"CAN receive on {self.bus.channel_info} failed: {type(e).__name__}: {e}") from e
+
+    def _apply(self, name: str, frame: DecodedFrame, t: float) -> None:
+        sig = frame.signals
+        rig = self.rig
+        if name == "PUMP_CMD":
+            rig.set_flow(sig["flow_setpoint"])
+            rig.enable_pump(sig["enable"] >= 0.5)
+            return
+        self._last_cmd_t[name] = t
+        reset = sig["reset"] >= 0.5
+        rising = reset and not self._reset_bit[name]
+        self._reset_bit[name] = reset
+        if name == "HOIST_CMD":
+            if rising:
+                logger.info("hoist reset at rig time %.3f s", t)
+                rig.reset_hoist()
+            rig.set_hoist_velocity(sig["velocity_setpoint"])
+            rig.enable_hoist(sig["enable"] >= 0.5)
+        else:
+            if rising:
+                logger.info("top-drive reset at rig time %.3f s", t)
+                rig.reset_topdrive()
+            rig.set_rpm(sig["rpm_setpoint"])
+            rig.enable_topdrive(sig["enable"] >= 0.5)
+
+    def _watchdogs(self, t: float) -> None:
+        for name, last in self._last_cmd_t.items():
+            if last is None or t - last <= self.COMMAND_TIMEOUT_S + 1e-9:
+                continue
+            hoist = name == "HOIST_CMD"
+            logger.warning("%s: no valid frame for %.0f ms rig time: %s", name, (t - last) * 1000,
+                           "hoist holds" if hoist else "top drive ramps to 0")
+            self.rig.trip_comm_timeout(hoist=hoist, topdrive=not hoist)
+            self.counters.command_timeouts[name] += 1
+            self._last_cmd_t[name] = None  # re-armed by the next valid frame
+            self._tracker.reset(self.codec.frame_id(name))  # a restarted master may restart its counter
+
+    # --- transmit ----------------------------------------------------------------------------
+    def _transmit(self) -> None:
+        s = self.rig.state
+        n = self.steps
+        frames: list[tuple[str, dict[str, float]]] = []
+        due = self._cycle_steps
+        if n % due["RIG_CLOCK"] == 0:
+            frames.append(("RIG_CLOCK", {"time": s.t_s, "speed": self.speed}))
+        if n % due["INTERLOCKS"] == 0:
+            frames.append(("INTERLOCKS", {"upper_limit": s.upper_limit, "lower_limit": s.lower_limit,
+                                          "estop": s.estop, "target_depth": s.target_depth}))
+        if n % due["HOIST_STATUS"] == 0:
+            frames.append(("HOIST_STATUS", {"position": s.block_pos_m, "velocity": s.hoist_vel_m_s,
+                                            "state": int(s.hoist_state), "fault": int(s.hoist_fault)}))
+        if n % due["TOPDRIVE_STATUS"] == 0:
+            frames.append(("TOPDRIVE_STATUS", {"rpm": s.rpm, "torque": s.torque_nm,
+                                               "state": int(s.topdrive_state), "fault": int(s.topdrive_fault)}))
+        if n % due["LOADCELL"] == 0:
+            frames.append(("LOADCELL", {"hookload": s.hookload_kg, "overload": s.overload}))
+        if n % due["PUMP_STATUS"] == 0:
+            frames.append(("PUMP_STATUS", {"flow": s.flow_lpm, "pressure": s.pressure_bar,
+                                           "state": int(s.pump_state)}))
+        for name, signals in frames:
+            self._send(name, signals, s.t_s)
+
+    def _send(self, name: str, signals: dict[str, float], t: float) -> None:
+        ranges = self._ranges
+        clamped = {}
+        for key, value in signals.items():
+            lo, hi = ranges[(name, key)]
+            clamped[key] = min(max(float(value), lo), hi)  # a reading outside the DBC range saturates
+        try:
+            msg = self.codec.encode_message(name, clamped, self._tx.next(name), timestamp=t)
+        except FrameError as e:  # our own bug, not the bus's: count it and keep the rig running
+            self.counters.tx_errors += 1
+            logger.error("cannot encode %s at rig time %.3f s: %s", name, t, e)
+            return
+        try:
+            self.bus.send(msg)
+        except _LINK_ERRORS as e:
+            self._link_lost("send", LinkError(f"CAN send of {name} failed: {type(e).__name__}: {e}"))
+            return
+        self.counters.tx_frames += 1
+
+    def _link_lost(self, what: str, error: LinkError) -> None:
+        self.counters.link_errors += 1
+        t = self.rig.t_s
+        if t - self._last_link_log_t >= self.LINK_LOG_INTERVAL_S:
+            self._last_link_log_t = t
+            logger.error("CAN link lost on %s at rig time %.3f s (%d link errors so far): %s",
+                         what, t, self.counters.link_errors, error)
+
+    # --- pacing ------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None, stop: threading.Event | None = None) -> int:
+        """Step at wall time × ``speed`` for ``duration_s`` of rig time (or until ``stop``).
+
+        Returns the number of steps run. If the machine cannot keep up it runs flat out; after a
+        lag of more than ``MAX_LAG_S`` it re-bases instead of bursting to catch up.
+        """
+        limit = None if duration_s is None else max(0, round(duration_s / self.STEP_S))
+        period = self.STEP_S / self.speed
+        base = time.monotonic()
+        done = 0
+        while limit is None or done < limit:
+            if stop is not None and stop.is_set():
+                break
+            self.step()
+            done += 1
+            delay = base + done * period - time.monotonic()
+            if delay > 0.0:
+                if stop is not None:
+                    stop.wait(delay)
+                else:
+                    time.sleep(delay)
+            elif delay < -self.MAX_LAG_S:
+                base = time.monotonic() - done * period
+        return done
