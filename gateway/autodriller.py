@@ -1,0 +1,98 @@
+"""The autodriller: PI(D) on filtered WOB -> hoist velocity, with anti-windup and torque back-off.
+
+Thesis Eq. (2.1): ``v = Kp e + Ki integral(e) + Kd de/dt`` with ``e = WOB_sp - WOB``. Pure code:
+:meth:`Autodriller.step` takes the filtered measurements and ``dt_s``; no clock, no I/O. The
+output is a hoist velocity in m/s, positive = down (DBC convention): more WOB wanted -> lower.
+
+* Output limits ``[-max_up_m_s, +max_down_m_s]``; the integral is clamped to the same range and
+  frozen while the output saturates in the direction of the error (conditional integration),
+  so a long saturation does not wind up.
+* The derivative acts on the measurement, not the error, so setpoint steps do not kick.
+* Torque limit: while the filtered torque exceeds ``max_torque_nm`` the effective WOB setpoint
+  is reduced by ``torque_backoff_kg_per_nm`` per N.m of excess, which backs the bit off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gateway.config import AutodrillerConfig, Limits
+
+
+class LowPass:
+    """First-order low-pass filter ``y += (x - y) * dt / (tau + dt)`` (exact for steps)."""
+
+    def __init__(self, tau_s: float, initial: float | None = None) -> None:
+        self.tau_s = tau_s
+        self.value: float | None = initial
+
+    def reset(self, value: float | None = None) -> None:
+        self.value = value
+
+    def step(self, x: float, dt_s: float) -> float:
+        if self.value is None or not math.isfinite(self.value):
+            self.value = x
+        elif dt_s > 0:
+            self.value += (x - self.value) * dt_s / (self.tau_s + dt_s)
+        return self.value
+
+
+@dataclass(frozen=True, slots=True)
+class AutodrillerComponents:
+    """The terms of the last step, for introspection and telemetry."""
+
+    setpoint_kg: float
+    error_kg: float
+    p_m_s: float
+    i_m_s: float
+    d_m_s: float
+    output_m_s: float
+    torque_backoff_kg: float
+    saturated: bool
+
+
+class Autodriller:
+    """Stateful PI(D) WOB controller; call :meth:`step` once per rig cycle."""
+
+    def __init__(self, cfg: AutodrillerConfig, limits: Limits) -> None:
+        self.cfg = cfg
+        self.limits = limits
+        self._integral_m_s = 0.0
+        self._last_wob_kg: float | None = None
+        self.components = AutodrillerComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+
+    def reset(self, output_m_s: float = 0.0) -> None:
+        """Restart bumplessly from ``output_m_s`` (e.g. the velocity in use when WOB mode starts)."""
+        self._integral_m_s = self._clamp(output_m_s)
+        self._last_wob_kg = None
+
+    def _clamp(self, v_m_s: float) -> float:
+        return min(self.cfg.max_down_m_s, max(-self.cfg.max_up_m_s, v_m_s))
+
+    def effective_setpoint(self, wob_sp_kg: float, torque_filt_nm: float) -> tuple[float, float]:
+        """(setpoint after the torque back-off and the WOB limit, back-off in kg)."""
+        excess_nm = max(0.0, torque_filt_nm - self.limits.max_torque_nm)
+        backoff_kg = excess_nm * self.cfg.torque_backoff_kg_per_nm
+        sp = min(self.limits.max_wob_kg, max(0.0, wob_sp_kg - backoff_kg))
+        return sp, backoff_kg
+
+    def step(self, wob_sp_kg: float, wob_filt_kg: float, torque_filt_nm: float, dt_s: float) -> float:
+        """One control step; returns the hoist velocity setpoint in m/s (positive = down)."""
+        cfg = self.cfg
+        sp, backoff_kg = self.effective_setpoint(wob_sp_kg, torque_filt_nm)
+        error = sp - wob_filt_kg
+        p = cfg.kp_m_s_per_kg * error
+        d = 0.0
+        if self._last_wob_kg is not None and dt_s > 0 and cfg.kd_m_per_kg:
+            d = -cfg.kd_m_per_kg * (wob_filt_kg - self._last_wob_kg) / dt_s
+        self._last_wob_kg = wob_filt_kg
+        candidate_i = self._clamp(self._integral_m_s + cfg.ki_m_s2_per_kg * error * dt_s)
+        raw = p + candidate_i + d
+        out = self._clamp(raw)
+        saturated = out != raw
+        # Conditional integration: integrate only if that does not push further into saturation.
+        if not saturated or (raw > out and error < 0) or (raw < out and error > 0):
+            self._integral_m_s = candidate_i
+        self.components = AutodrillerComponents(sp, error, p, self._integral_m_s, d, out, backoff_kg, saturated)
+        return out

@@ -1,0 +1,345 @@
+"""The bridge: the only module that imports both python-can and Zenoh; wires them to the control core.
+
+Threads: the CAN reader (:class:`~gateway.canlink.CanLink`) and the Zenoh callbacks only enqueue
+events; one control thread owns :class:`~gateway.control.ControlCore`, the codec counters and
+every send. A RIG_CLOCK frame runs a cycle (drive commands out, ``meas`` published); an accepted
+command is acted on at once (its drive frame is sent immediately, not at the next cycle). Without
+clock frames rig time comes from bus timestamps (``clock_source = "bus"``), and a clock that goes
+silent is extrapolated so timeouts still fire (``"extrapolated"``).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import asdict
+from enum import Enum
+from typing import Any
+
+import can
+import zenoh
+
+from gateway import __version__
+from gateway.canlink import BusFactory, CanLink
+from gateway.codec import CounterTracker, RigCodec, TxCounter
+from gateway.commands import CommandKind
+from gateway.config import GatewayConfig
+from gateway.control import WATCHED_FRAMES, ControlCore, DriveCommands
+from gateway.errors import ConfigError, FrameError, LinkError, RigbusError
+from gateway.health import Health
+from gateway.keys import CONTRACT_VERSION, RigKeys
+from gateway.payload import ENCODING, pack
+from gateway.safety import GatewayState
+
+logger = logging.getLogger(__name__)
+#: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).
+FRAME_LOG_LEVEL = 9
+#: Frames the gateway itself transmits; seen on the bus they come from another node and are ignored.
+OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD"})
+
+
+class Event(Enum):
+    FRAME = "frame"
+    COMMAND = "command"
+    LINK = "link"
+    TARE = "tare"
+
+
+class ClockSource(Enum):
+    RIG_CLOCK = "rig_clock"
+    EXTRAPOLATED = "extrapolated"
+    BUS = "bus"
+
+
+class Gateway:
+    """One rig's gateway on an open Zenoh session and a python-can bus factory."""
+
+    #: Queue bound: a flood of commands or frames is dropped (and counted) instead of eating memory.
+    QUEUE_SIZE = 10000
+
+    def __init__(self, cfg: GatewayConfig, session: zenoh.Session, bus_factory: BusFactory,
+                 codec: RigCodec | None = None, record_path: str | None = None, bus_description: str = "") -> None:
+        self.cfg = cfg
+        self.session = session
+        self.codec = codec if codec is not None else RigCodec()
+        vmin, vmax = self.codec.signal_range("HOIST_CMD", "velocity_setpoint")
+        if cfg.limits.max_hoist_speed_m_s > min(-vmin, vmax):
+            raise ConfigError(f"limits.max_hoist_speed_m_s exceeds the DBC range of HOIST_CMD ({vmax} m/s)")
+        self.keys = RigKeys(cfg.rig_id)
+        self.health = Health()
+        self.core = ControlCore(cfg, self.health)
+        self.core.link_up = False
+        self.tx = TxCounter()
+        self.rx = CounterTracker()
+        self.bus_description = bus_description
+        self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
+        self._events: queue.Queue[tuple[Event, Any, Any]] = queue.Queue(self.QUEUE_SIZE)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._declared: list[Any] = []
+        self.clock_source = ClockSource.BUS
+        self._clock_mono: float | None = None
+        self._clock_seen = False
+        self._bus_ts0: float | None = None
+        self._last_frame_mono = time.monotonic()
+        self._next_fallback_cycle = 0.0
+        self._state_seq = 0
+        self._t0_mono = time.monotonic()
+        self.dropped_events = 0
+        self.exception: BaseException | None = None
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def start(self) -> None:
+        s, k = self.session, self.keys
+        enc = zenoh.Encoding(ENCODING)
+        self._pub_meas = s.declare_publisher(k.meas, encoding=enc, congestion_control=zenoh.CongestionControl.DROP,
+                                             express=True)
+        self._pub_state = s.declare_publisher(k.state_gateway, encoding=enc,
+                                              congestion_control=zenoh.CongestionControl.DROP)
+        for kind in CommandKind:
+            key = getattr(k, f"cmd_{kind.value}")
+            self._declared.append(s.declare_subscriber(key, self._command_handler(kind)))
+        self._config_reply = pack(self.config_snapshot())
+        self._declared.append(s.declare_queryable(k.config_gateway, self._on_config_query))
+        self._declared.append(s.declare_queryable(k.tare, self._on_tare_query))
+        self._token = s.liveliness().declare_token(k.alive_gateway)
+        self._thread = threading.Thread(target=self._run_guarded, name="gateway-control", daemon=True)
+        self._thread.start()
+        self.link.start()
+        logger.warning("gateway for rig %s started on %s", self.cfg.rig_id, self.bus_description or "CAN")
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.link.stop()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for entity in self._declared:
+            entity.undeclare()
+        self._declared.clear()
+        self._token.undeclare()
+        self._pub_meas.undeclare()
+        self._pub_state.undeclare()
+
+    def __enter__(self) -> Gateway:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- producers (other threads): enqueue only --------------------------------------------------
+    def _put(self, event: Event, a: Any, b: Any = None) -> None:
+        try:
+            self._events.put_nowait((event, a, b))
+        except queue.Full:
+            self.dropped_events += 1
+
+    def _on_can_message(self, msg: can.Message) -> None:
+        self._put(Event.FRAME, msg)
+
+    def _on_link(self, up: bool, cause: str) -> None:
+        self._put(Event.LINK, up, cause)
+
+    def _command_handler(self, kind: CommandKind) -> Any:
+        def on_sample(sample: zenoh.Sample) -> None:
+            self._put(Event.COMMAND, kind, sample.payload.to_bytes())
+        return on_sample
+
+    def _on_config_query(self, query: zenoh.Query) -> None:
+        query.reply(self.keys.config_gateway, self._config_reply, encoding=zenoh.Encoding(ENCODING))
+
+    def _on_tare_query(self, query: zenoh.Query) -> None:
+        self._put(Event.TARE, query)
+
+    # --- control thread -------------------------------------------------------------------------
+    def _run_guarded(self) -> None:
+        try:
+            self._run()
+        except BaseException as e:  # stored and re-raised by check(), as python-can's Notifier does
+            self.exception = e
+            logger.exception("gateway control loop died")
+            raise
+
+    def check(self) -> None:
+        """Re-raise an exception that stopped the control loop."""
+        if self.exception is not None:
+            raise self.exception
+
+    def _run(self) -> None:
+        state_period = 1.0 / self.cfg.publish.state_hz
+        next_state = time.monotonic()
+        while not self._stop.is_set():
+            timeout = max(0.0, min(next_state, self._next_fallback_cycle or next_state) - time.monotonic())
+            try:
+                event, a, b = self._events.get(timeout=min(timeout, 0.05))
+            except queue.Empty:
+                event = None
+            if event is Event.FRAME:
+                self._handle_frame(a)
+            elif event is Event.COMMAND:
+                self._handle_command(a, b)
+            elif event is Event.LINK:
+                self._handle_link(a, b)
+            elif event is Event.TARE:
+                self._handle_tare(a)
+            now = time.monotonic()
+            self._fallback_clock(now)
+            if now >= next_state:
+                self.publish_state()
+                next_state = max(next_state + state_period, now)
+
+    def _handle_frame(self, msg: can.Message) -> None:
+        self.health.frames_rx += 1
+        self._last_frame_mono = time.monotonic()
+        if msg.is_error_frame:
+            self.health.error_frames += 1
+            return
+        try:
+            frame = self.codec.decode_message(msg)
+            self.health.frames_missed += self.rx.check(frame)
+        except FrameError as e:
+            name = self.health.count_frame_error(e)
+            logger.log(FRAME_LOG_LEVEL, "dropped frame 0x%03X (%s): %s", msg.arbitration_id, name, e)
+            return
+        if frame.name in OWN_FRAMES:
+            return
+        if frame.name == "RIG_CLOCK":
+            if self.core.rig_time_s is not None and frame.signals["time"] < self.core.rig_time_s - 1.0:
+                logger.warning("rig clock jumped back %.3f -> %.3f s: rig restarted", self.core.rig_time_s,
+                               frame.signals["time"])
+                self.core.forget_frames()
+            self._clock_mono = time.monotonic()
+            self._clock_seen = True
+            self.clock_source = ClockSource.RIG_CLOCK
+        elif not self._clock_seen:
+            if self._bus_ts0 is None:
+                self._bus_ts0 = msg.timestamp
+            self.core.advance_time(max(self.core.rig_time_s or 0.0, msg.timestamp - self._bus_ts0))
+        if self.core.on_frame(frame):
+            self._run_cycle()
+
+    def _fallback_clock(self, now_mono: float) -> None:
+        """Keep rig time and cycles going without RIG_CLOCK frames (real rig, or the clock died)."""
+        lc = self.cfg.link
+        if self._clock_seen and self._clock_mono is not None and now_mono - self._clock_mono < lc.clock_timeout_s:
+            self._next_fallback_cycle = 0.0
+            return
+        if self._next_fallback_cycle and now_mono < self._next_fallback_cycle:
+            return
+        period = 1.0 / lc.fallback_cycle_hz
+        self._next_fallback_cycle = max(self._next_fallback_cycle + period, now_mono)
+        if self._clock_seen:
+            self.clock_source = ClockSource.EXTRAPOLATED
+        if self.core.rig_time_s is None:
+            return
+        self.core.advance_time(self.core.rig_time_s + period * self.core.speed)
+        self._run_cycle()
+
+    def _run_cycle(self) -> None:
+        before = self.core.supervisor.state
+        commands, meas = self.core.cycle()
+        self._send(commands)
+        if meas is not None:
+            self._pub_meas.put(meas.to_payload())
+        if self.core.supervisor.state is not before:
+            self.publish_state()
+
+    def _send(self, commands: DriveCommands) -> None:
+        for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive)):
+            if signals is None or not self.link.up:
+                continue
+            try:
+                msg = self.codec.encode_message(name, signals, self.tx.next(name))
+                self.link.send(msg)
+                self.health.frames_tx += 1
+            except LinkError as e:
+                self.health.bus_errors["send"] += 1
+                logger.error("%s not sent: %s", name, e)
+                self._handle_link(False, str(e))
+                return
+            except RigbusError as e:  # an encode error is our bug: never send a wrong frame
+                self.health.bus_errors["encode"] += 1
+                logger.error("%s not encoded (%s): %s", name, signals, e)
+
+    def _handle_command(self, kind: CommandKind, data: bytes) -> None:
+        verdict = self.core.on_command(kind, data)
+        if not verdict.accepted:
+            return
+        commands = self.core.drive_commands(0.0)
+        if kind is CommandKind.HOIST:
+            commands = DriveCommands(commands.hoist, None)
+        elif kind is CommandKind.TOPDRIVE:
+            commands = DriveCommands(None, commands.topdrive)
+        self._send(commands)
+        if kind in (CommandKind.ESTOP, CommandKind.RESET):
+            self.publish_state()
+
+    def _handle_link(self, up: bool, cause: str) -> None:
+        if up == self.core.link_up:
+            return
+        wall_s = time.monotonic() - self._t0_mono
+        if up:
+            self.rx.reset()
+            self.core.forget_frames()
+            self.health.outage_ended(wall_s)
+        else:
+            self.health.bus_errors["link_lost"] += 1
+            self.health.outage_started(wall_s, cause)
+        self.core.set_link(up)
+        self.publish_state()
+
+    def _handle_tare(self, query: zenoh.Query) -> None:
+        reply = self.core.tare()
+        query.reply(self.keys.tare, pack(reply), encoding=zenoh.Encoding(ENCODING))
+        query.drop()
+
+    # --- telemetry ------------------------------------------------------------------------------
+    def config_snapshot(self) -> dict[str, Any]:
+        return {
+            "rig_id": self.cfg.rig_id,
+            "contract_version": CONTRACT_VERSION,
+            "gateway_version": __version__,
+            "zenoh_version": getattr(zenoh, "__version__", ""),
+            "python_can_version": can.__version__,
+            "dbc_sha256": self.codec.dbc_sha256,
+            "dbc_file": self.codec.dbc_path.name,
+            "bus": self.bus_description,
+            **self.cfg.as_dict(),
+        }
+
+    def state_snapshot(self) -> dict[str, Any]:
+        core, d = self.core, self.core.decision
+        age = None
+        if core.hoist_cmd_time_s is not None and core.rig_time_s is not None:
+            age = core.rig_time_s - core.hoist_cmd_time_s
+        cmd = core.hoist_cmd
+        self._state_seq += 1
+        return {
+            "t": core.rig_time_s if core.rig_time_s is not None else 0.0,
+            "seq": self._state_seq,
+            "wall_t": time.time(),
+            "state": str(d.state),
+            "phase": str(d.phase),
+            "reasons": list(d.reasons),
+            "watchdog": {"hoist_cmd_age_s": age, "timeout_s": self.cfg.timeouts.watchdog_s,
+                         "tripped": "watchdog" in d.reasons},
+            "can": {"link_up": core.link_up, "channel": self.link.channel_info or self.bus_description,
+                    "clock_source": self.clock_source.value, "backoff_s": self.link.backoff_s,
+                    "reconnects": self.health.reconnects, "open_failures": self.link.open_failures},
+            "can_outages": self.health.outages_snapshot(),
+            "frame_ages_s": {name: core.frame_age_s(name) for name in (*WATCHED_FRAMES, "RIG_CLOCK", "INTERLOCKS")},
+            "counters": {**self.health.snapshot(), "dropped_events": self.dropped_events},
+            "hoist_mode": str(cmd.mode) if cmd is not None and d.state is GatewayState.ACTIVE else "",
+            "wob_setpoint_kg": cmd.wob_kg if cmd is not None and cmd.wob_kg is not None else 0.0,
+            "hoist_cmd_m_s": core.velocity_out_m_s,
+            "rpm_setpoint": core.rpm_target,
+            "rpm_cmd": core.rpm_out,
+            "tare_kg": core.tare_kg,
+            "speed": core.speed,
+            "autodriller": asdict(core.autodriller.components),
+        }
+
+    def publish_state(self) -> None:
+        self._pub_state.put(pack(self.state_snapshot()))

@@ -1,0 +1,186 @@
+"""Rig configuration of the gateway: limits, autodriller gains, timeouts, safe stop (TOML).
+
+Every value is a plain ``@dataclass`` field with its unit in the name. :func:`load_config`
+reads a TOML file whose tables mirror the dataclasses (``[limits]``, ``[autodriller]``,
+``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``); unknown tables or keys, wrong types
+and impossible values raise :class:`~gateway.errors.ConfigError` so a typo never silently falls
+back to a default. ``deploy/rig/gateway.toml`` documents every key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from gateway.errors import ConfigError
+from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Hard limits every setpoint is clamped to."""
+
+    max_wob_kg: float = 45.0  # the top drive stalls near 50 kg WOB (7.2 N.m)
+    max_rpm: float = 250.0
+    max_hoist_speed_m_s: float = 0.02  # |velocity| in any mode, up or down
+    travel_min_m: float = 0.0  # upper end of travel (position grows downward)
+    travel_max_m: float = 2.5  # lower end of travel
+    max_torque_nm: float = 6.5  # filtered torque above this backs the autodriller off
+    rpm_ramp_rpm_s: float = 100.0  # top-drive ramp-rate limit in normal operation
+
+
+@dataclass(frozen=True)
+class AutodrillerConfig:
+    """PI(D) autodriller on filtered WOB -> hoist velocity (thesis Eq. 2.1)."""
+
+    kp_m_s_per_kg: float = 1.0e-4
+    ki_m_s2_per_kg: float = 4.0e-5
+    kd_m_per_kg: float = 0.0  # usually 0: the derivative amplifies WOB noise
+    max_down_m_s: float = 0.002  # autodriller output limit, lowering (positive)
+    max_up_m_s: float = 0.002  # autodriller output limit, lifting (magnitude)
+    torque_backoff_kg_per_nm: float = 10.0  # WOB setpoint reduction per N.m over the limit
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Staleness rules, all in rig seconds."""
+
+    watchdog_s: float = 0.5  # no accepted hoist command for this long -> safe stop
+    status_timeout_s: float = 0.1  # a drive status frame older than this -> safe stop
+    command_ttl_s: float = 0.25  # a command whose t is older than this is stale
+    future_tolerance_s: float = 0.1  # a command whose t is this far ahead of rig time is rejected
+
+
+@dataclass(frozen=True)
+class SafeStopConfig:
+    """The safe-stop sequence: halt, lift off bottom slowly, then spin the top drive down."""
+
+    halt_s: float = 0.1  # hold velocity 0 this long before lifting
+    liftoff_speed_m_s: float = 0.001  # lifting speed (1 mm/s)
+    wob_threshold_kg: float = 2.0  # lift until the filtered WOB is below this ...
+    clearance_m: float = 0.003  # ... and then this much further
+    max_liftoff_s: float = 60.0  # give up lifting after this long (then spin down anyway)
+    rpm_ramp_down_rpm_s: float = 100.0  # top-drive ramp down during a safe stop
+    stopped_rpm: float = 1.0  # |rpm| below this counts as stopped
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """CAN link supervision and reconnect backoff (wall seconds: the rig clock is on the bus)."""
+
+    recv_timeout_s: float = 0.05  # python-can recv timeout of the reader thread
+    clock_timeout_s: float = 0.25  # no rig-clock frame for this long (wall) while frames arrive -> fallback clock
+    silence_timeout_s: float = 0.5  # no frame at all for this long (wall) -> link lost
+    reconnect_initial_s: float = 0.1
+    reconnect_max_s: float = 2.0
+    fallback_cycle_hz: float = 50.0  # control rate on rigs without a RIG_CLOCK frame
+
+
+@dataclass(frozen=True)
+class LoadcellConfig:
+    """Hook load -> WOB: WOB = hook load - tare."""
+
+    tare_kg: float = 0.0  # initial tare (guide frame + top drive weight); re-zero with the tare queryable
+    on_bottom_kg: float = 2.0  # filtered WOB above this means the bit is on bottom
+    wob_filter_tau_s: float = 0.15  # low pass for wob_filt_kg (meas, safe stop, autodriller)
+    torque_filter_tau_s: float = 0.5  # low pass on torque (torque limit)
+
+
+@dataclass(frozen=True)
+class PublishConfig:
+    """Zenoh publication rates."""
+
+    state_hz: float = 5.0  # state/gateway rate (wall), >= 2 Hz by contract
+
+
+@dataclass(frozen=True)
+class GatewayConfig:
+    """Everything the gateway needs to know about its rig."""
+
+    rig_id: str = DEFAULT_RIG_ID
+    limits: Limits = field(default_factory=Limits)
+    autodriller: AutodrillerConfig = field(default_factory=AutodrillerConfig)
+    timeouts: Timeouts = field(default_factory=Timeouts)
+    safe_stop: SafeStopConfig = field(default_factory=SafeStopConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    loadcell: LoadcellConfig = field(default_factory=LoadcellConfig)
+    publish: PublishConfig = field(default_factory=PublishConfig)
+
+    def __post_init__(self) -> None:
+        validate_rig_id(self.rig_id)
+        lim = self.limits
+        if not lim.travel_min_m < lim.travel_max_m:
+            raise ConfigError(f"limits.travel_min_m ({lim.travel_min_m}) must be < travel_max_m ({lim.travel_max_m})")
+        if self.publish.state_hz < 2.0:
+            raise ConfigError(f"publish.state_hz must be >= 2 (contract), got {self.publish.state_hz}")
+        if self.timeouts.command_ttl_s > self.timeouts.watchdog_s:
+            raise ConfigError("timeouts.command_ttl_s must not exceed timeouts.watchdog_s")
+
+    def with_rig_id(self, rig_id: str) -> GatewayConfig:
+        return replace(self, rig_id=rig_id)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Nested plain dict (for ``config/gateway``)."""
+        out: dict[str, Any] = {"rig_id": self.rig_id}
+        for section in _SECTIONS:
+            obj = getattr(self, section)
+            out[section] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        return out
+
+
+_SECTIONS: dict[str, type] = {
+    "limits": Limits,
+    "autodriller": AutodrillerConfig,
+    "timeouts": Timeouts,
+    "safe_stop": SafeStopConfig,
+    "link": LinkConfig,
+    "loadcell": LoadcellConfig,
+    "publish": PublishConfig,
+}
+#: Fields that may be zero or negative (all others must be finite and > 0).
+_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg"}
+
+
+def _section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{name}] must be a table, got {type(table).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"unknown key(s) in [{name}]: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    values: dict[str, float] = {}
+    for key, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{name}.{key} must be a finite number, got {value!r}")
+        if key not in _SIGNED_OK and value <= 0:
+            raise ConfigError(f"{name}.{key} must be > 0, got {value}")
+        if key in _SIGNED_OK - {"travel_min_m", "tare_kg"} and value < 0:
+            raise ConfigError(f"{name}.{key} must be >= 0, got {value}")
+        values[key] = float(value)
+    return cls(**values)
+
+
+def config_from_dict(data: dict[str, Any]) -> GatewayConfig:
+    """Build a :class:`GatewayConfig` from a parsed TOML document (strict)."""
+    unknown = sorted(set(data) - set(_SECTIONS) - {"rig_id"})
+    if unknown:
+        raise ConfigError(f"unknown top-level key(s): {', '.join(unknown)}")
+    kwargs: dict[str, Any] = {name: _section(name, cls, data[name]) for name, cls in _SECTIONS.items() if name in data}
+    if "rig_id" in data:
+        kwargs["rig_id"] = data["rig_id"]
+    return GatewayConfig(**kwargs)
+
+
+def load_config(path: str | Path) -> GatewayConfig:
+    """Read and validate a gateway TOML config file."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as e:
+        raise ConfigError(f"cannot read gateway config {path}: {e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"gateway config {path} is not valid TOML: {e}") from e
+    return config_from_dict(data)

@@ -1,0 +1,281 @@
+"""The gateway's control cycle: latest frames + accepted commands -> drive commands and ``meas``.
+
+Pure and single-threaded: :class:`ControlCore` is fed decoded frames (:meth:`on_frame`) and raw
+command payloads (:meth:`on_command`) and, once per rig cycle, :meth:`cycle` runs the safety
+supervisor and the autodriller and returns the HOIST_CMD / TOPDRIVE_CMD signals to send plus the
+``meas`` sample. Rig time comes from RIG_CLOCK frames; a rig without one calls
+:meth:`advance_time` with bus timestamps. No clock, no bus, no Zenoh in here.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+from gateway.autodriller import Autodriller, LowPass
+from gateway.codec import DecodedFrame
+from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
+from gateway.config import GatewayConfig
+from gateway.health import Health
+from gateway.payload import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
+from gateway.safety import GatewayState, HoistAction, SafetyDecision, SafetyInputs, SafetySupervisor, TopdriveAction
+
+logger = logging.getLogger(__name__)
+
+#: Status frames whose age the supervisor watches (status_timeout_s).
+WATCHED_FRAMES = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+CLOCK_FRAME = "RIG_CLOCK"
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCommands:
+    """Signals of the two drive command frames (``None``: send nothing, the link is down)."""
+
+    hoist: dict[str, float | int] | None
+    topdrive: dict[str, float | int] | None
+
+
+class ControlCore:
+    """Everything the gateway decides, driven by frames, commands and rig cycles."""
+
+    #: Largest dt a cycle integrates over, rig seconds (a gap in the clock is not a long step).
+    MAX_DT_S = 0.1
+
+    def __init__(self, cfg: GatewayConfig, health: Health | None = None) -> None:
+        self.cfg = cfg
+        self.health = health if health is not None else Health()
+        self.gate = CommandGate(cfg.limits, cfg.timeouts)
+        self.supervisor = SafetySupervisor(cfg)
+        self.autodriller = Autodriller(cfg.autodriller, cfg.limits)
+        self.wob_filter = LowPass(cfg.loadcell.wob_filter_tau_s)
+        self.torque_filter = LowPass(cfg.loadcell.torque_filter_tau_s)
+        self.tare_kg = cfg.loadcell.tare_kg
+        self.rig_time_s: float | None = None
+        self.speed = 1.0
+        self.link_up = True
+        self.signals: dict[str, dict[str, float]] = {}
+        self.rx_time_s: dict[str, float] = {}
+        self.hoist_cmd: HoistCommand | None = None
+        self.hoist_cmd_time_s: float | None = None
+        self.rpm_target = 0.0
+        self.rpm_out = 0.0
+        self.velocity_out_m_s = 0.0
+        self.decision: SafetyDecision = self.supervisor._decide()
+        self._reset_cycles = 0
+        self._last_cycle_s: float | None = None
+        self.meas_seq = 0
+
+    # --- inputs -------------------------------------------------------------------------------
+    def on_frame(self, frame: DecodedFrame) -> bool:
+        """Store a decoded frame; returns True for a RIG_CLOCK frame (run :meth:`cycle` now)."""
+        if frame.name == CLOCK_FRAME:
+            self.rig_time_s = frame.signals["time"]
+            self.speed = frame.signals.get("speed", 1.0)
+        self.signals[frame.name] = frame.signals
+        if self.rig_time_s is not None:
+            self.rx_time_s[frame.name] = self.rig_time_s
+        return frame.name == CLOCK_FRAME
+
+    def advance_time(self, now_s: float) -> None:
+        """Set rig time from the bus (rigs without a RIG_CLOCK frame)."""
+        self.rig_time_s = now_s
+
+    def set_link(self, up: bool) -> None:
+        """CAN link up/down: a lost link is handled at once (LINK_LOST), not at the next cycle."""
+        self.link_up = up
+        if up:
+            self.forget_frames()
+            return
+        before = self.supervisor.state
+        self.decision = self.supervisor.step(self._inputs(self.rig_time_s or 0.0))
+        if self.decision.state is not before:
+            logger.warning("state %s -> %s (CAN link lost)", before, self.decision.state)
+        self._stop_everything()
+
+    def forget_frames(self) -> None:
+        """After a link outage: nothing received before it counts as fresh."""
+        self.signals.clear()
+        self.rx_time_s.clear()
+
+    def on_command(self, kind: CommandKind, data: bytes) -> Verdict:
+        """Judge and apply one command; rejected ones are counted and logged, never acted on."""
+        now = self.rig_time_s
+        verdict = self.gate.check(kind, data, now)
+        motion = kind in (CommandKind.HOIST, CommandKind.TOPDRIVE)
+        if verdict.accepted and motion and not self.supervisor.accepts_motion:
+            verdict = Verdict(kind, verdict.command, RejectReason.NOT_READY, f"gateway is {self.supervisor.state}")
+        if not verdict.accepted:
+            self.health.commands_rejected[str(verdict.reason)] += 1
+            self.health.commands_rejected_by_key[str(kind)] += 1
+            logger.warning("rejected cmd/%s (%s): %s", kind, verdict.reason, verdict.message)
+            return verdict
+        self.health.commands_accepted[str(kind)] += 1
+        for name in verdict.clamped:
+            self.health.clamps[name] += 1
+            logger.info("clamped cmd/%s field %s to the configured limit", kind, name)
+        cmd = verdict.command
+        t_now = now if now is not None else 0.0
+        if isinstance(cmd, HoistCommand):
+            if cmd.mode is HoistMode.WOB and (self.hoist_cmd is None or self.hoist_cmd.mode is not HoistMode.WOB):
+                self.autodriller.reset(self.velocity_out_m_s)
+            self.hoist_cmd, self.hoist_cmd_time_s = cmd, t_now
+            self.supervisor.on_hoist_command(t_now)
+        elif isinstance(cmd, TopdriveCommand):
+            self.rpm_target = cmd.rpm
+        elif isinstance(cmd, EstopCommand):
+            if cmd.active:
+                self._stop_everything()
+                self.supervisor.on_estop("zenoh", t_now)
+        else:  # reset
+            estop_in = bool(self.signals.get("INTERLOCKS", {}).get("estop", 0))
+            if not self.supervisor.on_reset(t_now, estop_in):
+                logger.warning("cmd/reset ignored: the e-stop interlock is still pressed")
+            self._reset_cycles = 1
+        self.decision = self.supervisor._decide()
+        return verdict
+
+    def _stop_everything(self) -> None:
+        self.hoist_cmd = None
+        self.hoist_cmd_time_s = None
+        self.rpm_target = 0.0
+        self.gate.new_epoch()
+
+    # --- the cycle -------------------------------------------------------------------------------
+    def frame_age_s(self, name: str) -> float | None:
+        t = self.rx_time_s.get(name)
+        return None if t is None or self.rig_time_s is None else self.rig_time_s - t
+
+    def _inputs(self, now_s: float) -> SafetyInputs:
+        hoist = self.signals.get("HOIST_STATUS", {})
+        td = self.signals.get("TOPDRIVE_STATUS", {})
+        io = self.signals.get("INTERLOCKS", {})
+        return SafetyInputs(
+            now_s=now_s,
+            link_up=self.link_up,
+            hoist_cmd_age_s=None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s,
+            status_ages_s={name: self.frame_age_s(name) for name in WATCHED_FRAMES},
+            estop_input=bool(io.get("estop", 0)),
+            hoist_fault=int(hoist.get("fault", 0)),
+            topdrive_fault=int(td.get("fault", 0)),
+            hoist_state=int(hoist.get("state", 1)),
+            topdrive_state=int(td.get("state", 1)),
+            wob_filt_kg=self.wob_filter.value or 0.0,
+            block_pos_m=hoist.get("position", 0.0),
+            rpm=td.get("rpm", 0.0),
+            upper_limit=bool(io.get("upper_limit", 0)),
+        )
+
+    def cycle(self) -> tuple[DriveCommands, Measurement | None]:
+        """One rig cycle at the current rig time: safety, autodriller, drive commands, ``meas``."""
+        now = self.rig_time_s
+        if now is None:
+            return DriveCommands(None, None), None
+        dt = 0.0 if self._last_cycle_s is None else min(self.MAX_DT_S, max(0.0, now - self._last_cycle_s))
+        self._last_cycle_s = now
+        self.health.cycles += 1
+        hookload = self.signals.get("LOADCELL", {}).get("hookload")
+        if hookload is not None:
+            self.wob_filter.step(hookload - self.tare_kg, dt)
+        self.torque_filter.step(self.signals.get("TOPDRIVE_STATUS", {}).get("torque", 0.0), dt)
+        previous_state = self.supervisor.state
+        self.decision = self.supervisor.step(self._inputs(now))
+        if self.decision.state is not previous_state:
+            logger.warning("state %s -> %s (%s)", previous_state, self.decision.state, ", ".join(self.decision.reasons))
+            if self.decision.state in (GatewayState.SAFE_STOP, GatewayState.ESTOP, GatewayState.LINK_LOST):
+                self._stop_everything()
+        commands = self.drive_commands(dt)
+        return commands, self.measurement(now)
+
+    def drive_commands(self, dt_s: float = 0.0) -> DriveCommands:
+        """Drive command signals for the current decision; ``dt_s = 0`` for an immediate resend."""
+        if not self.link_up:
+            return DriveCommands(None, None)
+        d = self.decision
+        velocity = self._hoist_velocity(d.hoist, dt_s)
+        self.velocity_out_m_s = velocity
+        self._ramp_rpm(d.topdrive, dt_s)
+        reset = 1 if self._reset_cycles > 0 else 0
+        if dt_s > 0 and self._reset_cycles > 0:
+            self._reset_cycles -= 1
+        hoist = {"velocity_setpoint": velocity, "enable": int(d.hoist is not HoistAction.QUICK_STOP), "reset": reset}
+        td = {"rpm_setpoint": self.rpm_out, "enable": int(d.topdrive is not TopdriveAction.QUICK_STOP), "reset": reset}
+        return DriveCommands(hoist, td)
+
+    def _hoist_velocity(self, action: HoistAction, dt_s: float) -> float:
+        lim = self.cfg.limits
+        if action is HoistAction.LIFT:
+            v = -self.cfg.safe_stop.liftoff_speed_m_s
+        elif action is not HoistAction.FOLLOW or self.hoist_cmd is None:
+            v = 0.0
+        elif self.hoist_cmd.mode is HoistMode.VELOCITY:
+            v = self.hoist_cmd.velocity_m_s or 0.0
+        elif self.hoist_cmd.mode is HoistMode.WOB:
+            if dt_s > 0:
+                v = self.autodriller.step(self.hoist_cmd.wob_kg or 0.0, self.wob_filter.value or 0.0,
+                                          self.torque_filter.value or 0.0, dt_s)
+            else:
+                v = self.autodriller.components.output_m_s
+        else:
+            v = 0.0
+        v = min(lim.max_hoist_speed_m_s, max(-lim.max_hoist_speed_m_s, v))
+        io = self.signals.get("INTERLOCKS", {})
+        pos = self.signals.get("HOIST_STATUS", {}).get("position")
+        at_bottom = bool(io.get("lower_limit", 0)) or (pos is not None and pos >= lim.travel_max_m)
+        at_top = bool(io.get("upper_limit", 0)) or (pos is not None and pos <= lim.travel_min_m)
+        if (v > 0 and at_bottom) or (v < 0 and at_top):
+            if dt_s > 0:
+                self.health.interlock_clamps += 1
+            v = 0.0
+        return v
+
+    def _ramp_rpm(self, action: TopdriveAction, dt_s: float) -> None:
+        if action is TopdriveAction.QUICK_STOP:
+            self.rpm_out = 0.0
+            return
+        if action is TopdriveAction.KEEP:
+            return
+        target = self.rpm_target if action is TopdriveAction.FOLLOW else 0.0
+        rate = self.cfg.safe_stop.rpm_ramp_down_rpm_s if action is TopdriveAction.SPIN_DOWN \
+            else self.cfg.limits.rpm_ramp_rpm_s
+        step = rate * dt_s
+        self.rpm_out += max(-step, min(step, target - self.rpm_out))
+
+    # --- outputs ------------------------------------------------------------------------------
+    @property
+    def on_bottom(self) -> bool:
+        return (self.wob_filter.value or 0.0) > self.cfg.loadcell.on_bottom_kg
+
+    def measurement(self, now_s: float) -> Measurement:
+        s = self.signals
+        load, hoist, td = s.get("LOADCELL", {}), s.get("HOIST_STATUS", {}), s.get("TOPDRIVE_STATUS", {})
+        io, pump = s.get("INTERLOCKS", {}), s.get("PUMP_STATUS", {})
+        hookload = load.get("hookload", 0.0)
+        meas = Measurement(
+            t=now_s, seq=self.meas_seq, wob_kg=hookload - self.tare_kg, hookload_kg=hookload,
+            block_pos_m=hoist.get("position", 0.0), hoist_vel_m_s=hoist.get("velocity", 0.0),
+            rpm=td.get("rpm", 0.0), torque_nm=td.get("torque", 0.0), flow_lpm=pump.get("flow", 0.0),
+            on_bottom=self.on_bottom, wob_filt_kg=self.wob_filter.value or 0.0, tare_kg=self.tare_kg,
+            state=str(self.decision.state), estop=bool(io.get("estop", 0)),
+            upper_limit=bool(io.get("upper_limit", 0)), lower_limit=bool(io.get("lower_limit", 0)),
+            target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & 0b10),
+            hoist_fault=int(hoist.get("fault", 0)), topdrive_fault=int(td.get("fault", 0)), speed=self.speed,
+            extra={"hoist_cmd_m_s": self.velocity_out_m_s, "rpm_cmd": self.rpm_out,
+                   "torque_filt_nm": self.torque_filter.value or 0.0, "pressure_bar": pump.get("pressure", 0.0)},
+        )
+        self.meas_seq += 1
+        return meas
+
+    def tare(self) -> dict[str, Any]:
+        """Re-zero the load cell if off bottom; reply map for the ``tare`` queryable."""
+        load_age = self.frame_age_s("LOADCELL")
+        hookload = self.signals.get("LOADCELL", {}).get("hookload")
+        if hookload is None or load_age is None or load_age > self.cfg.timeouts.status_timeout_s:
+            return {"ok": False, "error": "no fresh LOADCELL frame", "tare_kg": self.tare_kg}
+        if self.on_bottom or (self.hoist_cmd is not None and self.hoist_cmd.mode is HoistMode.WOB):
+            return {"ok": False, "error": "on bottom: lift off before taring", "tare_kg": self.tare_kg}
+        old = self.tare_kg
+        self.tare_kg = hookload
+        self.wob_filter.reset((self.wob_filter.value or 0.0) - (hookload - old))
+        logger.warning("tare %.3f kg -> %.3f kg", old, hookload)
+        return {"ok": True, "tare_kg": self.tare_kg, "previous_tare_kg": old, "t": self.rig_time_s}
