@@ -1,0 +1,172 @@
+"""Command line of the telemetry tools: ``python -m gateway.telemetry monitor|record|export|plot``."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from types import FrameType
+
+import zenoh
+
+from gateway.errors import RigbusError
+from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
+
+logger = logging.getLogger(__name__)
+
+
+def _add_rig_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rig-id", type=validate_rig_id, default=DEFAULT_RIG_ID, help="rig id (default %(default)s)")
+    add_zenoh_arguments(parser)
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT/SIGTERM, so a recording is closed cleanly (END record, fsync).
+
+    The previous handlers are restored on exit (``main`` may run inside another program).
+    """
+    stop = threading.Event()
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def cmd_record(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.recorder import Recorder, RecorderConfig
+
+    config = RecorderConfig(fsync_interval_s=ns.fsync_interval, append=ns.append, advanced=not ns.plain)
+    deadline = time.monotonic() + ns.duration if ns.duration else None
+    with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
+        recorder = Recorder(session, ns.rig_id, ns.out, config)
+        with recorder:
+            print(f"recording rig/{ns.rig_id}/** to {ns.out}", file=sys.stderr, flush=True)
+            # Bounded by --duration (if given) and by signals; wakes up to print progress.
+            while not stop.is_set() and recorder.exception is None:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    break
+                stop.wait(ns.progress if remaining is None else min(ns.progress, remaining))
+                if ns.progress_output:
+                    s = recorder.stats
+                    print(f"{s.records} records, {s.bytes} bytes, {s.gaps} gaps ({s.missed_seq} samples), "
+                          f"{s.missed_samples} zenoh misses", file=sys.stderr, flush=True)
+        stats = recorder.stats
+    print(json.dumps(stats.as_dict(), indent=1))
+    recorder.check()
+    return 0
+
+
+def cmd_export(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.export import export_csv
+
+    rows = export_csv(ns.input, ns.csv, wits=ns.wits)
+    print(f"{rows} rows written to {ns.csv}")
+    return 0
+
+
+def cmd_plot(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.plot import plot_recording
+
+    points = plot_recording(ns.input, ns.png)
+    print(f"{points} measurement points plotted to {ns.png}")
+    return 0
+
+
+def cmd_info(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.recording import recover, scan_recording
+
+    report = recover(ns.input) if ns.recover else scan_recording(ns.input)
+    print(json.dumps({
+        "header": None if report.header is None else {"rig_id": report.header.rig_id,
+                                                      "created_wall_s": report.header.created_wall_s,
+                                                      "contract": report.header.contract,
+                                                      "meta": report.header.meta},
+        "records": report.records, "valid_bytes": report.valid_bytes, "file_bytes": report.file_bytes,
+        "dropped_bytes": report.dropped_bytes, "tail": report.status.value, "clean_end": report.clean_end,
+        "recovered": bool(ns.recover and report.dropped_bytes),
+    }, indent=1))
+    return 0
+
+
+def cmd_monitor(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.monitor import run_monitor
+
+    ansi = sys.stdout.isatty() if ns.ansi is None else ns.ansi
+    with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
+        run_monitor(session, ns.rig_id, sys.stdout, duration_s=ns.duration, refresh_hz=ns.refresh_hz,
+                    ansi=ansi, stop=stop)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m gateway.telemetry", description=__doc__)
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("record", help="record rig/<id>/** and liveliness to a crash-safe file")
+    _add_rig_arguments(p)
+    p.add_argument("--out", required=True, help="recording file to write")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: on signal)")
+    p.add_argument("--append", action="store_true", help="append to an existing recording (recovering its tail)")
+    p.add_argument("--fsync-interval", type=float, default=0.5, help="fsync period, s (0: never; default 0.5)")
+    p.add_argument("--plain", action="store_true", help="plain subscriber instead of zenoh-ext AdvancedSubscriber")
+    p.add_argument("--progress", type=float, default=5.0, help="progress period, s (default 5)")
+    p.add_argument("--quiet", dest="progress_output", action="store_false", help="no progress lines")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("monitor", help="live terminal view of meas, state/* and liveliness")
+    _add_rig_arguments(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--refresh-hz", type=float, default=4.0, help="redraws per second (default 4)")
+    p.add_argument("--ansi", dest="ansi", action="store_true", default=None, help="force ANSI redraw")
+    p.add_argument("--no-ansi", dest="ansi", action="store_false", help="plain frames (default when not a tty)")
+    p.set_defaults(func=cmd_monitor)
+
+    p = sub.add_parser("export", help="export a recording to CSV")
+    p.add_argument("input", help="recording file")
+    p.add_argument("--csv", required=True, help="CSV file to write")
+    p.add_argument("--wits", action="store_true", help="WITS mnemonics (BPOS, HKLA, WOBA, ...) in the header")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("plot", help="plot a recording to PNG (WOB/WOB0, ROP, objective, gradients, torque)")
+    p.add_argument("input", help="recording file")
+    p.add_argument("--png", required=True, help="PNG file to write")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("info", help="check a recording: records, torn tail; --recover truncates it")
+    p.add_argument("input", help="recording file")
+    p.add_argument("--recover", action="store_true", help="truncate a torn or corrupt tail")
+    p.set_defaults(func=cmd_info)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if ns.debug else logging.WARNING,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(ns.func(ns))
+    except (RigbusError, OSError, zenoh.ZError) as e:
+        if ns.debug:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 1

@@ -1,0 +1,190 @@
+"""Recorder against real Zenoh peers on loopback: raw records, exact gap accounting, liveliness."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import msgpack
+import pytest
+import zenoh
+import zenoh.ext
+
+from gateway.keys import RigKeys
+from gateway.payload import ENCODING, Measurement, pack
+from gateway.telemetry.recorder import Recorder, RecorderConfig
+from gateway.telemetry.recording import RecordKind, read_recording, scan_recording
+
+KEYS = RigKeys("sim0")
+WAIT_S = 10.0
+
+
+def meas_payload(seq: int) -> bytes:
+    return Measurement(t=seq * 0.02, seq=seq, wob_kg=25.0, hookload_kg=130.0, block_pos_m=1.0, hoist_vel_m_s=0.0,
+                       rpm=200.0, torque_nm=3.5, flow_lpm=10.0, on_bottom=True).to_payload()
+
+
+def wait_for(cond: Callable[[], bool], timeout_s: float = WAIT_S) -> bool:
+    """Poll ``cond`` (bounded): the recorder runs in zenoh's threads."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def wait_matched(pub: zenoh.Publisher) -> None:
+    assert wait_for(lambda: pub.matching_status.matching), "the recorder's subscriber was never matched"
+
+
+@pytest.fixture
+def peers(zenoh_config: Callable[..., zenoh.Config],
+          zenoh_endpoint: str) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """(recorder session, publisher session), two real peers on loopback."""
+    with zenoh.open(zenoh_config(listen=[zenoh_endpoint])) as rec, \
+            zenoh.open(zenoh_config(connect=[zenoh_endpoint])) as pub:
+        yield rec, pub
+
+
+@pytest.mark.parametrize("advanced", [True, False], ids=["advanced-subscriber", "plain-subscriber"])
+def test_records_every_sample_raw_and_counts_gaps_exactly(peers, tmp_path: Path, advanced: bool) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "run.rbrec"
+    sent = [s for s in range(200) if s not in (50, 51, 52, 120)]  # two gaps, 4 samples missing
+    with Recorder(rec_session, "sim0", path, RecorderConfig(advanced=advanced, fsync_interval_s=0.05)) as rec:
+        pub = pub_session.declare_publisher(KEYS.meas, encoding=ENCODING,
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+        state = pub_session.declare_publisher(KEYS.state_gateway, encoding=ENCODING,
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_matched(pub)
+        state_seq = 0
+        for seq in sent:
+            pub.put(meas_payload(seq))
+            if seq % 25 == 0:
+                state.put(pack({"t": seq * 0.02, "seq": state_seq, "state": "drilling", "reasons": []}))
+                state_seq += 1
+        assert wait_for(lambda: rec.stats.keys.get(KEYS.meas) is not None
+                        and rec.stats.keys[KEYS.meas].samples == len(sent))
+        pub.undeclare()
+        state.undeclare()
+    stats = rec.stats
+    meas = stats.keys[KEYS.meas]
+    assert (meas.gaps, meas.missed, meas.restarts, meas.duplicates) == (2, 4, 0, 0)
+    assert stats.keys[KEYS.state_gateway].gaps == 0 and stats.keys[KEYS.state_gateway].samples == state_seq == 7
+    assert stats.gaps == 2 and stats.missed_seq == 4 and stats.bad_payloads == 0
+
+    records = list(read_recording(path))
+    meas_records = [r for r in records if r.key == KEYS.meas]
+    assert [r.payload for r in meas_records] == [meas_payload(s) for s in sent]
+    assert all(r.kind is RecordKind.PUT and r.encoding == ENCODING for r in meas_records)
+    # Timestamping is on (make_config): the publisher's zid identifies the stream.
+    assert {r.source for r in meas_records} == {str(pub_session.zid())}
+    assert records[-1].kind is RecordKind.END
+    summary = msgpack.unpackb(records[-1].payload)
+    assert summary["gaps"] == 2 and summary["keys"][KEYS.meas]["missed"] == 4
+    report = scan_recording(path)
+    assert report.clean_end and report.dropped_bytes == 0
+    assert stats.bytes == path.stat().st_size and stats.records == report.records
+
+
+def test_liveliness_appearing_and_going_is_recorded(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "alive.rbrec"
+    early = pub_session.liveliness().declare_token(KEYS.alive_gateway)  # before the recorder: history
+    with Recorder(rec_session, "sim0", path) as rec:
+        assert wait_for(lambda: rec.stats.liveliness_events >= 1)
+        late = pub_session.liveliness().declare_token(KEYS.alive_controller)
+        assert wait_for(lambda: rec.stats.liveliness_events >= 2)
+        early.undeclare()
+        assert wait_for(lambda: rec.stats.liveliness_events >= 3)
+        late.undeclare()
+        assert wait_for(lambda: rec.stats.liveliness_events >= 4)
+    events = [(r.key, r.kind) for r in read_recording(path) if r.kind in (RecordKind.ALIVE, RecordKind.DEAD)]
+    assert events == [(KEYS.alive_gateway, RecordKind.ALIVE), (KEYS.alive_controller, RecordKind.ALIVE),
+                      (KEYS.alive_gateway, RecordKind.DEAD), (KEYS.alive_controller, RecordKind.DEAD)]
+
+
+def test_bad_payload_is_recorded_and_counted_not_fatal(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "bad.rbrec"
+    with Recorder(rec_session, "sim0", path) as rec:
+        pub = pub_session.declare_publisher(KEYS.meas, congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_matched(pub)
+        pub.put(b"\xc1 not msgpack")
+        pub.put(pack({"t": 1.0, "seq": -3}))
+        for seq in range(5):
+            pub.put(meas_payload(seq))
+        assert wait_for(lambda: rec.stats.records >= 7)
+        pub.undeclare()
+    assert rec.stats.bad_payloads == 2
+    meas = rec.stats.keys[KEYS.meas]
+    assert meas.no_seq == 2 and meas.gaps == 0 and meas.samples == 7
+    assert [r.payload for r in read_recording(path)][:2] == [b"\xc1 not msgpack", pack({"t": 1.0, "seq": -3})]
+
+
+def test_advanced_publisher_restart_is_a_restart_not_a_gap(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "adv.rbrec"
+    with Recorder(rec_session, "sim0", path) as rec:
+        for run in range(2):
+            pub = zenoh.ext.declare_advanced_publisher(
+                pub_session, KEYS.state_controller, encoding=ENCODING,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                cache=zenoh.ext.CacheConfig(max_samples=10),
+                sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.1, sporadic_heartbeat=None),
+                publisher_detection=True)
+            probe = pub_session.declare_publisher(KEYS.state_controller)  # for matching status only
+            wait_matched(probe)
+            probe.undeclare()
+            for seq in range(30):
+                pub.put(pack({"t": seq * 1.0, "seq": seq, "phase": "es", "wob0_kg": 20.0 + seq}))
+            assert wait_for(lambda run=run: rec.stats.keys.get(KEYS.state_controller) is not None
+                            and rec.stats.keys[KEYS.state_controller].samples >= 30 * (run + 1))
+            pub.undeclare()
+    ctl = rec.stats.keys[KEYS.state_controller]
+    assert ctl.samples == 60 and ctl.gaps == 0 and ctl.missed == 0
+    assert ctl.publishers == 2 and ctl.restarts == 1
+    assert rec.stats.missed_samples == 0
+    sources = [r.source for r in read_recording(path) if r.key == KEYS.state_controller]
+    assert len(set(sources)) == 2 and all(s.startswith(str(pub_session.zid()) + "/") for s in sources)
+    sns = [r.source_sn for r in read_recording(path) if r.key == KEYS.state_controller]
+    assert sns == list(range(30)) * 2
+
+
+def test_other_rigs_are_not_recorded(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "one.rbrec"
+    with Recorder(rec_session, "sim0", path) as rec:
+        other = pub_session.declare_publisher(RigKeys("rig2").meas, congestion_control=zenoh.CongestionControl.BLOCK)
+        mine = pub_session.declare_publisher(KEYS.meas, congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_matched(mine)
+        other.put(meas_payload(0))
+        mine.put(meas_payload(0))
+        assert wait_for(lambda: rec.stats.records >= 1)
+        other.undeclare()
+        mine.undeclare()
+    assert {r.key for r in read_recording(path) if r.kind is RecordKind.PUT} == {KEYS.meas}
+
+
+def test_write_error_stops_recording_and_surfaces(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    rec = Recorder(rec_session, "sim0", tmp_path / "e.rbrec", RecorderConfig(fsync_interval_s=0))
+    rec.start()
+    pub = pub_session.declare_publisher(KEYS.meas, congestion_control=zenoh.CongestionControl.BLOCK)
+    wait_matched(pub)
+    pub.put(meas_payload(0))
+    assert wait_for(lambda: rec.stats.records == 1)
+    # The disk fills up under the recorder: /dev/full fails every write with ENOSPC.
+    rec._writer._file.close()
+    rec._writer._file = open("/dev/full", "wb", buffering=0)  # noqa: SIM115
+    pub.put(meas_payload(1))
+    assert wait_for(lambda: rec.exception is not None)
+    pub.put(meas_payload(2))  # later samples are dropped, not crashing zenoh's thread
+    pub.undeclare()
+    rec.stop()
+    assert rec.stats.records == 1
+    with pytest.raises(OSError):
+        rec.check()
+    assert [r.payload for r in read_recording(tmp_path / "e.rbrec")] == [meas_payload(0)]
