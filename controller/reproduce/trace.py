@@ -117,22 +117,27 @@ def format_figures(title: str, figures: Iterable[Figure]) -> str:
     """A "thesis vs run" table as text."""
     lines = [title, f"  {'quantity':<46} {'thesis':>16} {'run':>12}"]
     for f in figures:
-        run = f"{f.run:,.4g}" if abs(f.run) < 1e4 else f"{f.run:,.0f}"
+        if not math.isfinite(f.run):
+            run = "n/a"  # the (shortened) run does not reach this point
+        else:
+            run = f"{f.run:,.4g}" if abs(f.run) < 1e4 else f"{f.run:,.0f}"
         lines.append(f"  {f.label:<46} {f.thesis:>16} {run:>10} {f.unit}")
     return "\n".join(lines)
 
 
 def mean_between(trace: Trace, name: str, t0_s: float, t1_s: float) -> float:
-    """Mean of a column over ``t0_s <= time < t1_s``."""
+    """Mean of a column over ``t0_s <= time < t1_s``; NaN when the run has no samples there (shortened runs)."""
     t = trace.column("time")
     sel = (t >= t0_s) & (t < t1_s)
     if not sel.any():
-        raise ValueError(f"no samples of {name!r} between {t0_s} s and {t1_s} s")
+        return float("nan")
     return float(trace.column(name)[sel].mean())
 
 
 def value_at(trace: Trace, name: str, t_s: float) -> float:
-    """The column's value at the last row with ``time <= t_s``."""
+    """The column's value at the last row with ``time <= t_s``; NaN if the run ends before ``t_s`` or it is NaN."""
     t = trace.column("time")
+    if not len(t) or not t_s <= t[-1] + 1.0:
+        return float("nan")
     k = int(np.searchsorted(t, t_s, side="right")) - 1
     return float(trace.column(name)[max(k, 0)])
