@@ -1,0 +1,327 @@
+"""The controller's thin Zenoh loop: meas in, program step, ``cmd/*`` out, ``state/controller``.
+
+One Zenoh session (options from :mod:`gateway.zenoh_args`). Callbacks only enqueue events; the
+loop thread drains the queue, steps the pure :class:`~controller.program.DrillingProgram` on
+every measurement with the rig-time ``dt_s`` from ``meas.t`` (so it works at any ``--speed``)
+and publishes one ``cmd/hoist`` + ``cmd/topdrive`` per batch of measurements, stamped with the
+newest ``meas.t`` and an increasing ``seq`` (congestion control BLOCK: commands must not be
+dropped). ``state/controller`` goes out at ``LoopSettings.state_hz`` and the liveliness token
+``alive/controller`` lives as long as the session.
+
+Gateway supervision: the program starts only once ``alive/gateway`` is present, a healthy
+``state/gateway`` has arrived and measurements flow. If the token disappears, the gateway
+reports a safe stop / e-stop / fault, its state goes stale, or measurements stop, the program
+halts (no more commands) with the reason; it resumes by re-taring and re-tagging once the
+gateway is healthy again, at most ``MAX_RESUMES`` times.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+import zenoh
+
+from controller.program import Commands, DrillingProgram, Phase, ProgramStatus
+from gateway.errors import PayloadError
+from gateway.keys import RigKeys
+from gateway.payload import ENCODING, HoistCommand, Measurement, TopdriveCommand, pack, telemetry
+
+logger = logging.getLogger(__name__)
+
+
+class EventKind(Enum):
+    """What a Zenoh callback put on the loop's queue."""
+
+    MEAS = "meas"
+    GATEWAY_STATE = "gateway_state"
+    GATEWAY_ALIVE = "gateway_alive"
+    GATEWAY_GONE = "gateway_gone"
+    TARE_REPLY = "tare_reply"
+
+
+#: ``state/gateway`` ``state`` values in which the controller may command the rig.
+HEALTHY_GATEWAY_STATES = frozenset({"ready", "running", "idle", "ok", "drilling"})
+
+
+def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:
+    """(healthy, reason) from a ``state/gateway`` map (its ``state`` field, case-insensitive)."""
+    value = state.get("state")
+    if not isinstance(value, str):
+        return False, "state/gateway has no state field"
+    if value.lower() in HEALTHY_GATEWAY_STATES and not state.get("estop", False):
+        return True, ""
+    return False, f"gateway state {value}"
+
+
+def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
+    """The flat ``state/controller`` map."""
+    rep = status.seeker
+    return {
+        "t": status.t,
+        "seq": seq,
+        "phase": status.phase.value,
+        "reason": status.reason,
+        "wob0_kg": status.wob0_kg,
+        "rpm0": status.rpm0,
+        "wob_sp_kg": status.wob_sp_kg,
+        "rpm_sp": status.rpm_sp,
+        "rop_m_h": status.rop_m_h,
+        "mse_mpa": status.mse_mpa if status.mse_mpa < 1e12 else None,
+        "objective": rep.objective,
+        "grad_wob": rep.grad_wob,
+        "grad_rpm": rep.grad_rpm,
+        "grad_torque_wob": rep.grad_torque_wob,
+        "adapting": rep.adapting,
+        "predictive_gate": rep.predictive_gate,
+        "reactive_active": rep.reactive_active,
+        "penalty_kg": rep.penalty_kg,
+        "depth_m": status.depth_m,
+        "tag_pos_m": status.tag_pos_m,
+        "halts": status.halts,
+    }
+
+
+@dataclass
+class LoopStats:
+    """Counters of the loop (logged at exit, exposed for tests)."""
+
+    meas: int = 0
+    bad_payloads: int = 0
+    commands_sent: int = 0
+    states_sent: int = 0
+    tare_queries: int = 0
+    resumes: int = 0
+
+
+class ControllerLoop:
+    """Run a :class:`DrillingProgram` against a gateway over Zenoh until DONE or stopped."""
+
+    #: Wall time without a ``state/gateway`` sample after which the gateway counts as lost, s.
+    GATEWAY_STATE_TIMEOUT_S = 2.0
+    #: Queue wait per iteration, s (wall): bounds the reaction time to stop requests and timeouts.
+    WAIT_S = 0.05
+    #: dt above this (rig s) is treated as a gap: the program steps with this dt instead.
+    MAX_DT_S = 0.2
+    #: Re-tag attempts after halts before the controller stays halted.
+    MAX_RESUMES = 3
+    #: Wall time allowed for pull-off and spin-down after a stop request, s.
+    STOP_TIMEOUT_S = 60.0
+
+    def __init__(self, session: zenoh.Session, keys: RigKeys, program: DrillingProgram, *,
+                 state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
+                 exit_when_done: bool = False,
+                 on_status: Callable[[ProgramStatus], None] | None = None) -> None:
+        self.session = session
+        self.keys = keys
+        self.program = program
+        self.stats = LoopStats()
+        self.stop_event = threading.Event()
+        self._state_period_s = 1.0 / state_hz
+        self._meas_timeout_s = meas_timeout_s
+        self._tare_timeout_s = tare_timeout_s
+        self._exit_when_done = exit_when_done
+        self._on_status = on_status
+        self._events: queue.SimpleQueue[tuple[EventKind, Any]] = queue.SimpleQueue()
+        self._gw_alive = False
+        self._gw_healthy = False
+        self._gw_reason = "waiting for gateway"
+        self._gw_state_wall = 0.0
+        self._last_meas: Measurement | None = None
+        self._last_meas_wall = 0.0
+        self._cmd_seq = 0
+        self._state_seq = 0
+        self._was_unhealthy = True
+
+    # --- callbacks (Zenoh threads): enqueue only ------------------------------------------------
+    def on_meas(self, sample: zenoh.Sample) -> None:
+        self._events.put((EventKind.MEAS, sample.payload.to_bytes()))
+
+    def on_gateway_state(self, sample: zenoh.Sample) -> None:
+        self._events.put((EventKind.GATEWAY_STATE, sample.payload.to_bytes()))
+
+    def on_gateway_liveliness(self, sample: zenoh.Sample) -> None:
+        kind = EventKind.GATEWAY_ALIVE if sample.kind == zenoh.SampleKind.PUT else EventKind.GATEWAY_GONE
+        self._events.put((kind, None))
+
+    def on_tare_reply(self, reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            self._events.put((EventKind.TARE_REPLY, (True, reply.ok.payload.to_bytes())))
+        else:
+            self._events.put((EventKind.TARE_REPLY, (False, reply.err.payload.to_bytes())))
+
+    # --- the loop -------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> ProgramStatus:
+        """Loop until DONE (with ``exit_when_done``), a stop completes, or ``duration_s`` (wall)."""
+        s, k = self.session, self.keys
+        hoist_pub = s.declare_publisher(k.cmd_hoist, encoding=ENCODING,
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        td_pub = s.declare_publisher(k.cmd_topdrive, encoding=ENCODING,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
+        state_pub = s.declare_publisher(k.state_controller, encoding=ENCODING)
+        token = s.liveliness().declare_token(k.alive_controller)
+        subs = [
+            s.declare_subscriber(k.meas, self.on_meas),
+            s.declare_subscriber(k.state_gateway, self.on_gateway_state),
+            s.liveliness().declare_subscriber(k.alive_gateway, self.on_gateway_liveliness, history=True),
+        ]
+        start = time.monotonic()
+        next_state = start
+        stop_deadline: float | None = None
+        try:
+            while True:
+                now = time.monotonic()
+                if duration_s is not None and now - start >= duration_s:
+                    break
+                if self.stop_event.is_set() and stop_deadline is None:
+                    logger.info("stop requested in phase %s", self.program.phase.name)
+                    self.program.request_stop()
+                    stop_deadline = now + self.STOP_TIMEOUT_S
+                if stop_deadline is not None and (self.program.phase in (Phase.DONE, Phase.HALTED,
+                                                                         Phase.WAIT_GATEWAY)
+                                                  or now > stop_deadline):
+                    break
+                if self._exit_when_done and self.program.phase is Phase.DONE:
+                    break
+                cmd = self._drain(now)
+                self._supervise(time.monotonic())
+                if cmd is not None and cmd.active and self.program.phase not in (Phase.HALTED,
+                                                                                 Phase.WAIT_GATEWAY):
+                    self._send(cmd, hoist_pub, td_pub)
+                now = time.monotonic()
+                if now >= next_state:
+                    self._publish_state(state_pub)
+                    next_state = now + self._state_period_s
+        finally:
+            self._publish_state(state_pub)
+            for sub in subs:
+                sub.undeclare()
+            token.undeclare()
+            for pub in (hoist_pub, td_pub, state_pub):
+                pub.undeclare()
+            logger.info("controller loop ended in %s (%s): %s", self.program.phase.name,
+                        self.program.status.reason, self.stats)
+        return self.program.status
+
+    def _drain(self, now: float) -> Commands | None:
+        """Handle every queued event; return the command for the newest measurement, if any."""
+        cmd: Commands | None = None
+        try:
+            event = self._events.get(timeout=self.WAIT_S)
+        except queue.Empty:
+            return None
+        while True:
+            kind, data = event
+            if kind is EventKind.MEAS:
+                cmd = self._handle_meas(data, now) or cmd
+            elif kind is EventKind.GATEWAY_STATE:
+                self._handle_gateway_state(data, now)
+            elif kind is EventKind.GATEWAY_ALIVE:
+                self._gw_alive = True
+                logger.info("gateway token present")
+            elif kind is EventKind.GATEWAY_GONE:
+                self._gw_alive = False
+                self._lost("gateway liveliness token gone")
+            elif kind is EventKind.TARE_REPLY:
+                ok, payload = data
+                self.program.on_tare_result(ok, _describe(payload))
+            try:
+                event = self._events.get_nowait()
+            except queue.Empty:
+                return cmd
+
+    def _handle_meas(self, data: bytes, now: float) -> Commands | None:
+        try:
+            meas = Measurement.from_payload(data)
+        except PayloadError as e:
+            self.stats.bad_payloads += 1
+            logger.warning("dropped bad meas payload (%d so far): %s", self.stats.bad_payloads, e)
+            return None
+        prev = self._last_meas
+        if prev is not None and meas.t <= prev.t:
+            logger.debug("meas t=%.3f not after %.3f: ignored", meas.t, prev.t)
+            return None
+        dt_s = 0.0 if prev is None else min(meas.t - prev.t, self.MAX_DT_S)
+        self._last_meas, self._last_meas_wall = meas, now
+        self.stats.meas += 1
+        cmd = self.program.step(meas, dt_s)
+        if cmd.tare:
+            self._query_tare()
+        return cmd
+
+    def _handle_gateway_state(self, data: bytes, now: float) -> None:
+        try:
+            state = telemetry(data)
+        except PayloadError as e:
+            self.stats.bad_payloads += 1
+            logger.warning("dropped bad state/gateway payload: %s", e)
+            return
+        self._gw_state_wall = now
+        healthy, reason = gateway_health(state)
+        if healthy != self._gw_healthy:
+            logger.info("gateway %s %s", "healthy" if healthy else "not healthy:", reason)
+        self._gw_healthy, self._gw_reason = healthy, reason
+        if not healthy:
+            self._lost(reason)
+
+    def _supervise(self, now: float) -> None:
+        if self._gw_healthy and now - self._gw_state_wall > self.GATEWAY_STATE_TIMEOUT_S:
+            self._gw_healthy = False
+            self._lost("state/gateway stale")
+        commanding = self.program.phase not in (Phase.WAIT_GATEWAY, Phase.HALTED, Phase.DONE)
+        if commanding and now - self._last_meas_wall > self._meas_timeout_s:
+            self._lost("no measurements")
+        ready = self._gw_alive and self._gw_healthy and self._last_meas is not None \
+            and now - self._last_meas_wall <= self._meas_timeout_s
+        if not ready:
+            return
+        if self.program.phase is Phase.WAIT_GATEWAY:
+            self._was_unhealthy = False
+            self.program.gateway_ready()
+        elif self.program.phase is Phase.HALTED and self._was_unhealthy and not self.stop_event.is_set():
+            if self.stats.resumes >= self.MAX_RESUMES:
+                return
+            self.stats.resumes += 1
+            self._was_unhealthy = False
+            logger.info("gateway healthy again: re-tagging (resume %d)", self.stats.resumes)
+            self.program.restart_seeker()
+            self.program.gateway_ready()
+
+    def _lost(self, reason: str) -> None:
+        self._was_unhealthy = True
+        if self.program.phase not in (Phase.HALTED, Phase.WAIT_GATEWAY, Phase.DONE):
+            self.program.halt(reason)
+
+    def _query_tare(self) -> None:
+        self.stats.tare_queries += 1
+        logger.info("querying %s", self.keys.tare)
+        self.session.get(self.keys.tare, self.on_tare_reply, timeout=self._tare_timeout_s)
+
+    def _send(self, cmd: Commands, hoist_pub: zenoh.Publisher, td_pub: zenoh.Publisher) -> None:
+        assert self._last_meas is not None
+        t = self._last_meas.t
+        self._cmd_seq += 1
+        hoist = HoistCommand(cmd.hoist_mode, self._cmd_seq, t, wob_kg=cmd.wob_kg, velocity_m_s=cmd.velocity_m_s)
+        hoist_pub.put(hoist.to_payload())
+        td_pub.put(TopdriveCommand(cmd.rpm, self._cmd_seq, t).to_payload())
+        self.stats.commands_sent += 1
+
+    def _publish_state(self, pub: zenoh.Publisher) -> None:
+        self._state_seq += 1
+        pub.put(pack(status_payload(self.program.status, self._state_seq)))
+        self.stats.states_sent += 1
+        if self._on_status is not None:
+            self._on_status(self.program.status)
+
+
+def _describe(payload: bytes) -> str:
+    try:
+        return str(telemetry(payload))
+    except PayloadError:
+        return payload[:80].decode("utf-8", "replace")

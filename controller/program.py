@@ -1,0 +1,454 @@
+"""The drilling program: an explicit, pure state machine from tagging bottom to pulling off.
+
+Sequence (Article 2 §5.2, "autonomous mode")::
+
+    WAIT_GATEWAY -> TARE -> TAG_BOTTOM -> RAMP_RPM -> RAMP_WOB -> EXCITE -> OPTIMIZE
+                 -> PULL_OFF -> STOP_ROTATION -> DONE
+    any drilling phase --(gateway lost / e-stop / stall)--> HALTED --(gateway healthy)--> TARE
+
+* TARE: off bottom first (lift if the bit is on bottom), stand still, then ask the loop to
+  query the gateway's ``tare`` queryable (:attr:`Commands.tare`); wait for
+  :meth:`DrillingProgram.on_tare_result`.
+* TAG_BOTTOM: lower slowly in velocity mode until the (tared) WOB rises above the tag WOB.
+* RAMP_RPM: hold a light WOB on bottom and ramp RPM to the seeker's RPM0.
+* RAMP_WOB: ramp the WOB setpoint linearly to WOB0, then drill a few seconds at constant WOB.
+* EXCITE: one excitation period without adaptation (the seeker only observes).
+* OPTIMIZE: the seeker's setpoints go to the autodriller until target depth or a stop request.
+* PULL_OFF / STOP_ROTATION: lift off bottom with rotation on, then stop rotation.
+
+Pure: no clock, no I/O. Time is ``meas.t`` (rig time) and the ``dt_s`` passed in. ROP comes
+from the Kalman filter on ``block_pos_m``, so a simulated founder layer is seen as it would be
+on the rig: through the block's motion.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Protocol
+
+from controller.estimators import RopKalmanFilter
+from controller.objectives import bit_area_mm2, mse_mpa
+from controller.sample import Sample, SeekerState, Setpoint
+from gateway.payload import HoistMode, Measurement
+
+logger = logging.getLogger(__name__)
+
+
+class Phase(Enum):
+    """States of the drilling program."""
+
+    WAIT_GATEWAY = "wait_gateway"
+    TARE = "tare"
+    TAG_BOTTOM = "tag_bottom"
+    RAMP_RPM = "ramp_rpm"
+    RAMP_WOB = "ramp_wob"
+    EXCITE = "excite"
+    OPTIMIZE = "optimize"
+    PULL_OFF = "pull_off"
+    STOP_ROTATION = "stop_rotation"
+    DONE = "done"
+    HALTED = "halted"
+
+
+#: Phases in which the bit may be on bottom and drilling.
+DRILLING_PHASES = frozenset({Phase.RAMP_RPM, Phase.RAMP_WOB, Phase.EXCITE, Phase.OPTIMIZE})
+#: Phases in which the program does not command the rig at all.
+SILENT_PHASES = frozenset({Phase.WAIT_GATEWAY, Phase.HALTED})
+
+
+@dataclass
+class ProgramConfig:
+    """Drilling-program parameters (rig time, SI units plus kg and rpm)."""
+
+    #: Lowering speed while tagging bottom, m/s (positive = down). Slow: the WOB filter lags.
+    tag_speed_m_s: float = 0.002
+    #: Filtered WOB that counts as "on bottom" while tagging, kg (well above the filtered noise).
+    tag_wob_kg: float = 4.0
+    #: WOB held while ramping RPM on bottom, kg.
+    ramp_rpm_wob_kg: float = 2.0
+    #: RPM ramp rate, rpm/s.
+    rpm_ramp_rpm_s: float = 40.0
+    #: Measured RPM within this of the target ends the RPM ramp, rpm.
+    rpm_tolerance_rpm: float = 5.0
+    #: WOB setpoint ramp rate towards WOB0, kg/s.
+    wob_ramp_kg_s: float = 0.5
+    #: Constant-WOB drilling after the ramp, before the excitation period, s.
+    settle_s: float = 10.0
+    #: Target depth below the tag point, m; None: only the rig's target_depth flag stops.
+    target_depth_m: float | None = 0.5
+    #: Lifting speed for tare and pull-off, m/s (magnitude; lifting is negative velocity).
+    lift_speed_m_s: float = 0.01
+    #: Distance lifted above the point where the bit left bottom, m.
+    pull_off_clearance_m: float = 0.02
+    #: Lift at most this far to get off bottom before taring, m.
+    tare_max_lift_m: float = 0.05
+    #: Stand still this long before taring, s.
+    tare_settle_s: float = 1.0
+    #: Give up waiting for a tare reply after this long, s (then retry).
+    tare_timeout_s: float = 5.0
+    #: Tare attempts before halting.
+    tare_attempts: int = 3
+    #: Measured |RPM| below this counts as stopped, rpm.
+    stopped_rpm: float = 2.0
+    #: Use the gateway's filtered WOB (``wob_filt_kg``) for the seeker instead of the raw one.
+    use_filtered_wob: bool = True
+    #: Kalman filter (ROP from block position): process noise on ROP, m/s^2.
+    rop_process_noise_m_s2: float = 2e-4
+    #: Kalman filter: block position measurement noise, m.
+    rop_position_noise_m: float = 2e-4
+    #: Bit diameter for MSE, in (lab PDC bit: 2.8 cm).
+    bit_diameter_in: float = 2.8 / 2.54
+
+
+@dataclass(frozen=True)
+class Commands:
+    """What the program wants sent this cycle. ``active=False``: send nothing."""
+
+    active: bool
+    hoist_mode: HoistMode = HoistMode.HOLD
+    wob_kg: float | None = None
+    velocity_m_s: float | None = None
+    rpm: float = 0.0
+    #: The loop should query ``rig/<id>/tare`` now (once per request).
+    tare: bool = False
+
+
+SILENT = Commands(active=False)
+
+
+@dataclass
+class ProgramStatus:
+    """A snapshot for ``state/controller``."""
+
+    t: float = 0.0
+    phase: Phase = Phase.WAIT_GATEWAY
+    reason: str = ""
+    wob0_kg: float = 0.0
+    rpm0: float = 0.0
+    wob_sp_kg: float = 0.0
+    rpm_sp: float = 0.0
+    rop_m_h: float = 0.0
+    mse_mpa: float = 0.0
+    depth_m: float = 0.0
+    tag_pos_m: float | None = None
+    seeker: SeekerState = field(default_factory=SeekerState)
+    halts: int = 0
+
+
+class Seeker(Protocol):
+    """What the program needs of an extremum seeker (:class:`controller.es.WobSeeker`, ``WobRpmSeeker``)."""
+
+    def observe(self, sample: Sample, dt: float) -> None: ...
+
+    def step(self, sample: Sample, dt: float) -> Setpoint: ...
+
+    @property
+    def state(self) -> SeekerState: ...
+
+
+#: ``factory(wob0_kg, rpm0) -> Seeker``.
+SeekerFactory = Callable[[float, float], Seeker]
+
+
+class DrillingProgram:
+    """``step(meas, dt_s) -> Commands``; see the module docstring for the sequence.
+
+    ``seeker_factory(wob0_kg, rpm0)`` builds a fresh seeker each time drilling (re)starts, so
+    that a resume after a halt continues from the last WOB0/RPM0 with a clean history.
+    """
+
+    def __init__(self, config: ProgramConfig, seeker_factory: SeekerFactory, wob0_kg: float, rpm0: float) -> None:
+        self.config = config
+        self._factory = seeker_factory
+        self._rop = RopKalmanFilter(config.rop_process_noise_m_s2, config.rop_position_noise_m)
+        self._bit_area_mm2 = bit_area_mm2(config.bit_diameter_in)
+        self._wob0_kg = wob0_kg
+        self._rpm0 = rpm0
+        self.seeker: Seeker = seeker_factory(wob0_kg, rpm0)
+        self.status = ProgramStatus(wob0_kg=wob0_kg, rpm0=rpm0)
+        self._phase_t0 = 0.0
+        self._t = 0.0
+        self._stop_requested = False
+        self._tare_pending = False
+        self._tare_sent_t = 0.0
+        self._tare_tries = 0
+        self._tare_done = False
+        self._still_since: float | None = None
+        self._lift_start_pos: float | None = None
+        self._rpm_cmd = 0.0
+        self._wob_cmd = 0.0
+        self._off_bottom_pos: float | None = None
+        self._rop_m_h = 0.0
+
+    # --- events from the loop ----------------------------------------------------------------
+    @property
+    def phase(self) -> Phase:
+        return self.status.phase
+
+    def gateway_ready(self) -> None:
+        """The gateway is alive and healthy: leave WAIT_GATEWAY/HALTED by (re-)taring and tagging."""
+        if self.phase in SILENT_PHASES:
+            if self._stop_requested:
+                self._enter(Phase.DONE, "stop requested")
+                return
+            self._start_sequence()
+
+    def halt(self, reason: str) -> None:
+        """Stop commanding at once (gateway gone, safe stop, e-stop); resume only by re-tagging."""
+        if self.phase in (Phase.HALTED, Phase.DONE):
+            return
+        if self.phase is Phase.WAIT_GATEWAY:
+            self.status.reason = reason
+            return
+        logger.warning("program halted in %s: %s", self.phase.name, reason)
+        self.status.halts += 1
+        self._enter(Phase.HALTED, reason)
+
+    def request_stop(self) -> None:
+        """Finish: pull off bottom and stop rotation if drilling, otherwise go straight to DONE."""
+        self._stop_requested = True
+        if self.phase in DRILLING_PHASES:
+            self._enter(Phase.PULL_OFF, "stop requested")
+        elif self.phase in (Phase.TARE, Phase.TAG_BOTTOM):
+            self._enter(Phase.STOP_ROTATION, "stop requested")
+        elif self.phase in SILENT_PHASES:
+            self._enter(Phase.DONE, "stop requested")
+
+    def on_tare_result(self, ok: bool, detail: str = "") -> None:
+        """Reply of the tare query the program asked for."""
+        if self.phase is not Phase.TARE or not self._tare_pending:
+            return
+        self._tare_pending = False
+        if ok:
+            self._tare_done = True
+            logger.info("tare done %s", detail)
+        else:
+            logger.warning("tare refused (attempt %d): %s", self._tare_tries, detail)
+            self._still_since = None
+            if self._tare_tries >= self.config.tare_attempts:
+                self.halt(f"tare failed: {detail}")
+
+    # --- the step -------------------------------------------------------------------------------
+    def step(self, meas: Measurement, dt_s: float) -> Commands:
+        """Advance by one measurement; ``dt_s`` is the rig time since the previous one."""
+        self._t = meas.t
+        self.status.t = meas.t
+        # The filter's height axis points up (h falls while drilling); block_pos_m grows downward.
+        self._rop_m_h = self._rop.update(-meas.block_pos_m, dt_s) if dt_s > 0.0 else self._rop_m_h
+        self.status.rop_m_h = self._rop_m_h
+        self.status.mse_mpa = mse_mpa(self._wob_for_seeker(meas), meas.rpm, meas.torque_nm, self._rop_m_h,
+                                      self._bit_area_mm2)
+        if self.status.tag_pos_m is not None:
+            self.status.depth_m = meas.block_pos_m - self.status.tag_pos_m
+        if self.phase not in SILENT_PHASES and self.phase is not Phase.DONE:
+            fault = _fault_of(meas)
+            if fault:
+                self.halt(fault)
+        handler = _HANDLERS[self.phase]
+        cmd = handler(self, meas, dt_s)
+        self.status.wob_sp_kg = cmd.wob_kg if cmd.wob_kg is not None else 0.0
+        self.status.rpm_sp = cmd.rpm
+        return cmd
+
+    # --- phases ---------------------------------------------------------------------------------
+    def _start_sequence(self) -> None:
+        self._tare_done = False
+        self._tare_pending = False
+        self._tare_tries = 0
+        self._still_since = None
+        self._lift_start_pos = None
+        self._off_bottom_pos = None
+        self.status.tag_pos_m = None
+        self._enter(Phase.TARE, "")
+
+    def _enter(self, phase: Phase, reason: str) -> None:
+        if phase is not self.status.phase:
+            logger.info("phase %s -> %s at t=%.2f s %s", self.status.phase.name, phase.name, self._t, reason)
+        self.status.phase = phase
+        self.status.reason = reason
+        self._phase_t0 = self._t
+
+    def _elapsed(self) -> float:
+        return self._t - self._phase_t0
+
+    def _silent(self, meas: Measurement, dt_s: float) -> Commands:
+        self._rpm_cmd = 0.0
+        return SILENT
+
+    def _tare(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        if self._tare_done:
+            self._enter(Phase.TAG_BOTTOM, "")
+            return self._tag(meas, dt_s)
+        self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
+        if self._lift_start_pos is None:
+            self._lift_start_pos = meas.block_pos_m
+        lifted_m = self._lift_start_pos - meas.block_pos_m
+        if meas.on_bottom and lifted_m < cfg.tare_max_lift_m and not meas.upper_limit:
+            # Taring on bottom would zero real bit load: lift first. The lift is bounded: a load
+            # that does not go away when lifting is not bit load (e.g. an untared frame weight).
+            self._still_since = None
+            return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
+        hold = Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
+        if self._tare_pending:
+            if self._t - self._tare_sent_t > cfg.tare_timeout_s:
+                self.on_tare_result(False, "no reply")
+            return hold
+        still = abs(meas.hoist_vel_m_s) < 1e-4 and abs(meas.rpm) < cfg.stopped_rpm
+        if not still:
+            self._still_since = None
+            return hold
+        if self._still_since is None:
+            self._still_since = self._t
+        if self._t - self._still_since < cfg.tare_settle_s:
+            return hold
+        self._tare_pending = True
+        self._tare_tries += 1
+        self._tare_sent_t = self._t
+        return Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd, tare=True)
+
+    def _tag(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        # The filtered WOB: the raw load cell is far too noisy (Fig. 6) to tag on one sample.
+        if meas.wob_filt_kg >= cfg.tag_wob_kg:
+            self.status.tag_pos_m = meas.block_pos_m
+            self._wob_cmd = cfg.ramp_rpm_wob_kg
+            self._enter(Phase.RAMP_RPM, f"tagged at {meas.block_pos_m:.4f} m")
+            return self._ramp_rpm(meas, dt_s)
+        if meas.lower_limit:
+            self.halt("lower travel limit reached without tagging bottom")
+            return SILENT
+        return Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
+
+    def _ramp_rpm(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        self._rpm_cmd = _ramp(self._rpm_cmd, self._rpm0, cfg.rpm_ramp_rpm_s * dt_s)
+        self._observe(meas, dt_s)
+        if self._rpm_cmd == self._rpm0 and abs(meas.rpm - self._rpm0) <= cfg.rpm_tolerance_rpm:
+            self._enter(Phase.RAMP_WOB, "")
+        return Commands(True, HoistMode.WOB, wob_kg=self._wob_cmd, rpm=self._rpm_cmd)
+
+    def _ramp_wob(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        before = self._wob_cmd
+        self._wob_cmd = _ramp(self._wob_cmd, self._wob0_kg, cfg.wob_ramp_kg_s * dt_s)
+        if self._wob_cmd == self._wob0_kg and before != self._wob0_kg:
+            self._phase_t0 = self._t  # settle time counts from the end of the ramp
+        self._observe(meas, dt_s)
+        if self._wob_cmd == self._wob0_kg and self._elapsed() >= cfg.settle_s:
+            self._enter(Phase.EXCITE, "")
+        return self._drill_cmd(self._wob_cmd, self._rpm_cmd)
+
+    def _excite(self, meas: Measurement, dt_s: float) -> Commands:
+        # The seekers adapt only once a full excitation period has filled their window, so the
+        # first period of ``step`` calls is the adaptation-free excitation; OPTIMIZE starts with
+        # the first adapting step.
+        cmd = self._seek(meas, dt_s)
+        if self.seeker.state.adapting and self.phase is Phase.EXCITE:
+            self._enter(Phase.OPTIMIZE, "")
+        return cmd
+
+    def _optimize(self, meas: Measurement, dt_s: float) -> Commands:
+        return self._seek(meas, dt_s)
+
+    def _seek(self, meas: Measurement, dt_s: float) -> Commands:
+        if dt_s <= 0.0:
+            return self._drill_cmd(self._wob_cmd, self._rpm_cmd)
+        sp = self.seeker.step(self._sample(meas), dt_s)
+        self._report(sp)
+        self._wob_cmd = sp.wob
+        return self._after_target(meas, self._drill_cmd(sp.wob, sp.rpm))
+
+    def _pull_off(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        if not meas.on_bottom and meas.wob_filt_kg < cfg.tag_wob_kg and self._off_bottom_pos is None:
+            self._off_bottom_pos = meas.block_pos_m
+        if self._off_bottom_pos is not None and \
+                meas.block_pos_m <= self._off_bottom_pos - cfg.pull_off_clearance_m:
+            self._enter(Phase.STOP_ROTATION, "")
+            return self._stop_rotation(meas, dt_s)
+        if meas.upper_limit:
+            self._enter(Phase.STOP_ROTATION, "upper travel limit")
+            return self._stop_rotation(meas, dt_s)
+        return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
+
+    def _stop_rotation(self, meas: Measurement, dt_s: float) -> Commands:
+        cfg = self.config
+        self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
+        if self._rpm_cmd == 0.0 and abs(meas.rpm) < cfg.stopped_rpm:
+            self._enter(Phase.DONE, self.status.reason)
+        return Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
+
+    def _done(self, meas: Measurement, dt_s: float) -> Commands:
+        self._rpm_cmd = 0.0
+        return Commands(True, HoistMode.HOLD, rpm=0.0)
+
+    # --- helpers ---------------------------------------------------------------------------------
+    def _wob_for_seeker(self, meas: Measurement) -> float:
+        return meas.wob_filt_kg if self.config.use_filtered_wob else meas.wob_kg
+
+    def _sample(self, meas: Measurement) -> Sample:
+        return Sample(wob=self._wob_for_seeker(meas), rpm=meas.rpm, torque=meas.torque_nm, rop=self._rop_m_h)
+
+    def _observe(self, meas: Measurement, dt_s: float) -> None:
+        if dt_s > 0.0:
+            self.seeker.observe(self._sample(meas), dt_s)
+            self.status.seeker = self.seeker.state
+
+    def _report(self, sp: Setpoint) -> None:
+        self.status.seeker = self.seeker.state
+        self.status.wob0_kg = sp.wob0
+        self.status.rpm0 = sp.rpm0
+        # A resume after a halt continues from where the seeker had got to.
+        self._wob0_kg, self._rpm0 = sp.wob0, sp.rpm0
+
+    def _drill_cmd(self, wob_kg: float, rpm: float) -> Commands:
+        self._rpm_cmd = rpm
+        return Commands(True, HoistMode.WOB, wob_kg=max(0.0, wob_kg), rpm=rpm)
+
+    def _after_target(self, meas: Measurement, cmd: Commands) -> Commands:
+        target = self.config.target_depth_m
+        if meas.target_depth or (target is not None and self.status.depth_m >= target):
+            self._enter(Phase.PULL_OFF, f"target depth reached at {self.status.depth_m:.3f} m")
+            return self._pull_off(meas, 0.0)
+        return cmd
+
+    def restart_seeker(self) -> None:
+        """Fresh seeker from the last WOB0/RPM0 (called when drilling restarts after a halt)."""
+        self.seeker = self._factory(self._wob0_kg, self._rpm0)
+
+
+def _fault_of(meas: Measurement) -> str:
+    if meas.estop:
+        return "e-stop active"
+    if meas.stall:
+        return "top drive stall"
+    return ""
+
+
+def _ramp(value: float, target: float, max_step: float) -> float:
+    """Move ``value`` towards ``target`` by at most ``max_step``."""
+    if not math.isfinite(max_step) or max_step <= 0.0:
+        return value
+    if abs(target - value) <= max_step:
+        return target
+    return value + math.copysign(max_step, target - value)
+
+
+_HANDLERS: dict[Phase, Callable[[DrillingProgram, Measurement, float], Commands]] = {
+    Phase.WAIT_GATEWAY: DrillingProgram._silent,
+    Phase.HALTED: DrillingProgram._silent,
+    Phase.TARE: DrillingProgram._tare,
+    Phase.TAG_BOTTOM: DrillingProgram._tag,
+    Phase.RAMP_RPM: DrillingProgram._ramp_rpm,
+    Phase.RAMP_WOB: DrillingProgram._ramp_wob,
+    Phase.EXCITE: DrillingProgram._excite,
+    Phase.OPTIMIZE: DrillingProgram._optimize,
+    Phase.PULL_OFF: DrillingProgram._pull_off,
+    Phase.STOP_ROTATION: DrillingProgram._stop_rotation,
+    Phase.DONE: DrillingProgram._done,
+}

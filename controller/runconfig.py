@@ -1,0 +1,300 @@
+"""Controller run configuration (TOML): seeker kind and thesis preset, overrides, program, Zenoh.
+
+Tables mirror the dataclasses below; unknown tables or keys and wrong types raise
+:class:`~gateway.errors.ConfigError` naming the key, so a typo never falls back to a default.
+``deploy/rig/controller.toml`` documents every key. Example::
+
+    rig_id = "sim0"
+    [seeker]
+    kind = "wob"              # "wob" (Article 2) | "wob_rpm" (Article 3)
+    preset = "article2_lab"   # see PRESETS
+    wob0_kg = 15.0
+    torque_limit_nm = 4.5     # enables the torque constraint handling
+    [program]
+    target_depth_m = 0.5
+    [zenoh]
+    connect = ["tcp/127.0.0.1:7447"]
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from controller.program import DrillingProgram, ProgramConfig, Seeker, SeekerFactory
+from gateway.errors import ConfigError
+from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
+
+
+class SeekerKind(Enum):
+    """Which extremum seeker optimises the drilling."""
+
+    WOB = "wob"  # WOB only, constant RPM (Article 2)
+    WOB_RPM = "wob_rpm"  # WOB and RPM (Article 3)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A thesis parameter set: seeker kind and starting point (seeker tuning lives in controller.es)."""
+
+    name: str
+    kind: SeekerKind
+    wob0_kg: float
+    rpm: float
+    torque_limit_nm: float | None
+    description: str
+
+
+#: The thesis presets, by name. The lab presets are Article 2's experiments 1-4 (Table 1
+#: tuning: A = 2.5 kg, P = 40 s, mu = 0.1 cm/min/kg, gamma = 0.006 per 50 Hz sample).
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset("article2_lab", SeekerKind.WOB, 15.0, 200.0, None,
+               "Article 2 experiment 1: concrete A from 15 kg, no constraint"),
+        Preset("article2_torque", SeekerKind.WOB, 15.0, 200.0, 4.5,
+               "Article 2 experiment 2: as 1 with T_limit = 4.5 N.m (Kp 0.004, KI 0.01, SF 3)"),
+        Preset("article2_high_start", SeekerKind.WOB, 35.0, 200.0, None,
+               "Article 2 experiment 3: concrete A from 35 kg (founder region)"),
+        Preset("article2_layered", SeekerKind.WOB, 28.0, 200.0, None,
+               "Article 2 experiment 4: 20 cm A over 40 cm B from 28 kg"),
+        Preset("article3_lab", SeekerKind.WOB_RPM, 15.0, 200.0, None,
+               "WOB+RPM seeker (Article 3 structure) scaled to the lab rig"),
+    )
+}
+
+
+@dataclass
+class SeekerSettings:
+    """``[seeker]``: kind, preset and overrides of the preset's starting point and limits."""
+
+    kind: SeekerKind | None = None  # None: the preset's kind
+    preset: str = "article2_lab"
+    wob0_kg: float | None = None  # None: the preset's
+    rpm: float | None = None  # RPM0; None: the preset's
+    torque_limit_nm: float | None = None  # None: the preset's (None there: unconstrained)
+    wob_min_kg: float | None = None
+    wob_max_kg: float | None = None
+    rpm_min: float | None = None
+    rpm_max: float | None = None
+    #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
+    overrides: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def preset_obj(self) -> Preset:
+        return PRESETS[self.preset]
+
+    @property
+    def resolved_kind(self) -> SeekerKind:
+        return self.kind if self.kind is not None else self.preset_obj.kind
+
+    @property
+    def resolved_wob0_kg(self) -> float:
+        return self.wob0_kg if self.wob0_kg is not None else self.preset_obj.wob0_kg
+
+    @property
+    def resolved_rpm(self) -> float:
+        return self.rpm if self.rpm is not None else self.preset_obj.rpm
+
+    @property
+    def resolved_torque_limit_nm(self) -> float | None:
+        return self.torque_limit_nm if self.torque_limit_nm is not None else self.preset_obj.torque_limit_nm
+
+
+@dataclass
+class ZenohSettings:
+    """``[zenoh]``: as the ``--mode/--connect/--listen/--zenoh-config`` options (CLI wins)."""
+
+    mode: str | None = None
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    config_file: str | None = None
+
+
+@dataclass
+class LoopSettings:
+    """``[loop]``: Zenoh loop timing (wall seconds unless noted)."""
+
+    state_hz: float = 5.0  # state/controller publication rate
+    meas_timeout_s: float = 2.0  # no meas for this long while commanding -> halt
+    tare_timeout_s: float = 3.0  # the tare query's own timeout
+    exit_when_done: bool = False  # leave the process once the program is DONE
+
+
+@dataclass
+class ControllerConfig:
+    """Everything ``python -m controller run`` needs."""
+
+    rig_id: str = DEFAULT_RIG_ID
+    seeker: SeekerSettings = field(default_factory=SeekerSettings)
+    program: ProgramConfig = field(default_factory=ProgramConfig)
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    loop: LoopSettings = field(default_factory=LoopSettings)
+
+    def __post_init__(self) -> None:
+        validate_rig_id(self.rig_id)
+        s = self.seeker
+        if s.preset not in PRESETS:
+            raise ConfigError(f"seeker.preset {s.preset!r} is not one of {', '.join(sorted(PRESETS))}")
+        _check_pair("seeker.wob_min_kg", s.wob_min_kg, "seeker.wob_max_kg", s.wob_max_kg)
+        _check_pair("seeker.rpm_min", s.rpm_min, "seeker.rpm_max", s.rpm_max)
+        if self.loop.state_hz <= 0:
+            raise ConfigError(f"loop.state_hz must be > 0, got {self.loop.state_hz}")
+
+    def with_overrides(self, **seeker_fields: Any) -> ControllerConfig:
+        """Copy with ``[seeker]`` fields replaced (None values are ignored), re-validated."""
+        given = {k: v for k, v in seeker_fields.items() if v is not None}
+        return replace(self, seeker=replace(self.seeker, **given))
+
+
+def _check_pair(lo_name: str, lo: float | None, hi_name: str, hi: float | None) -> None:
+    if lo is not None and hi is not None and not lo < hi:
+        raise ConfigError(f"{lo_name} ({lo}) must be < {hi_name} ({hi})")
+
+
+# --- loading -----------------------------------------------------------------------------------
+#: Fields that may be zero (all other numbers must be > 0).
+_ZERO_OK = {"wob_min_kg", "rpm_min", "ramp_rpm_wob_kg", "settle_s", "pull_off_clearance_m", "tare_settle_s"}
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    key = name.rsplit(".", 1)[-1]
+    if value < 0 or (value == 0 and key not in _ZERO_OK):
+        raise ConfigError(f"{name} must be > 0, got {value}")
+    return float(value)
+
+
+def _convert(name: str, annotation: str, value: Any) -> Any:
+    """Check one TOML value against a dataclass field's annotation (as a string: postponed)."""
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return value
+    if annotation == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+            raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        return value
+    if annotation in ("float", "float | None"):
+        return _number(name, value)
+    if annotation in ("str", "str | None"):
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} must be a string, got {value!r}")
+        return value
+    if annotation == "list[str]":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{name} must be a list of strings, got {value!r}")
+        return list(value)
+    if annotation == "SeekerKind | None":
+        try:
+            return SeekerKind(value)
+        except ValueError:
+            raise ConfigError(f"{name} must be one of {', '.join(k.value for k in SeekerKind)}, "
+                              f"got {value!r}") from None
+    if annotation == "dict[str, float]":
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name} must be a table, got {type(value).__name__}")
+        out: dict[str, float] = {}
+        for k, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{name}.{k} must be a finite number, got {v!r}")
+            out[k] = float(v)
+        return out
+    raise ConfigError(f"{name}: unsupported field type {annotation}")  # a bug in this module
+
+
+def _section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{name}] must be a table, got {type(table).__name__}")
+    annotations = {f.name: str(f.type) for f in fields(cls)}
+    unknown = sorted(set(table) - set(annotations))
+    if unknown:
+        raise ConfigError(f"unknown key(s) in [{name}]: {', '.join(unknown)} "
+                          f"(known: {', '.join(sorted(annotations))})")
+    return cls(**{k: _convert(f"{name}.{k}", annotations[k], v) for k, v in table.items()})
+
+
+_SECTIONS: dict[str, type] = {
+    "seeker": SeekerSettings,
+    "program": ProgramConfig,
+    "zenoh": ZenohSettings,
+    "loop": LoopSettings,
+}
+
+
+def config_from_dict(data: dict[str, Any]) -> ControllerConfig:
+    """Build a :class:`ControllerConfig` from a parsed TOML document (strict)."""
+    unknown = sorted(set(data) - set(_SECTIONS) - {"rig_id"})
+    if unknown:
+        raise ConfigError(f"unknown top-level key(s): {', '.join(unknown)} "
+                          f"(known: rig_id, {', '.join(_SECTIONS)})")
+    kwargs: dict[str, Any] = {n: _section(n, c, data[n]) for n, c in _SECTIONS.items() if n in data}
+    if "rig_id" in data:
+        kwargs["rig_id"] = data["rig_id"]
+    return ControllerConfig(**kwargs)
+
+
+def load_config(path: str | Path) -> ControllerConfig:
+    """Read and validate a controller TOML file."""
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as e:
+        raise ConfigError(f"cannot read controller config {path}: {e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"controller config {path} is not valid TOML: {e}") from e
+    return config_from_dict(data)
+
+
+# --- building the seeker and the program -------------------------------------------------------
+#: Lab-scale tuning of the WOB+RPM seeker (Article 3's structure; its Table 3 is for a 12 1/4 in
+#: bit at 10^4 kg). MSE gradients on the lab rig are MPa per kg, hence no dead band (k = 0).
+LAB_WOB_RPM_TUNING: dict[str, float] = {
+    "amplitude_wob_kg": 2.5, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
+    "gain_wob_kg_s": 0.05, "gain_rpm_s": 0.5, "k_wob_mpa_per_kg": 0.0, "k_rpm_mpa_per_rpm": 0.0,
+    "sigma_wob_mpa_per_kg": 2.0, "sigma_rpm_mpa_per_rpm": 0.5, "dt_s": 0.02, "bit_diameter_in": 2.8 / 2.54,
+    "safety_factor": 3.0, "kp_kg_per_nm": 0.004, "ki_kg_per_nm_s": 0.01,
+}  # fmt: skip
+#: Lab rig input limits used unless [seeker] overrides them (the top drive stalls near 50 kg).
+LAB_WOB_MAX_KG = 45.0
+LAB_RPM_MIN = 60.0
+LAB_RPM_MAX = 250.0
+
+
+def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
+    """``factory(wob0_kg, rpm0) -> seeker`` for ``[seeker]``; bad overrides raise ConfigError now."""
+    from controller.es import AprioriLimits, WobRpmSeeker, WobSeeker
+
+    limits = AprioriLimits(
+        wob_min_kg=settings.wob_min_kg if settings.wob_min_kg is not None else 0.0,
+        wob_max_kg=settings.wob_max_kg if settings.wob_max_kg is not None else LAB_WOB_MAX_KG,
+        rpm_min=settings.rpm_min if settings.rpm_min is not None else LAB_RPM_MIN,
+        rpm_max=settings.rpm_max if settings.rpm_max is not None else LAB_RPM_MAX,
+    )
+    torque = settings.resolved_torque_limit_nm
+    common: dict[str, Any] = {"limits": limits, "torque_limit_nm": math.inf if torque is None else torque}
+    extra = dict(settings.overrides)
+
+    if settings.resolved_kind is SeekerKind.WOB:
+        def factory(wob0_kg: float, rpm0: float) -> Seeker:
+            return WobSeeker.article2_lab(wob0=wob0_kg, rpm=rpm0, **{**common, **extra})
+    else:
+        def factory(wob0_kg: float, rpm0: float) -> Seeker:
+            return WobRpmSeeker.article3(wob0=wob0_kg, rpm0=rpm0, **{**LAB_WOB_RPM_TUNING, **common, **extra})
+
+    try:
+        factory(settings.resolved_wob0_kg, settings.resolved_rpm)  # validate the overrides up front
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"[seeker] cannot build the {settings.resolved_kind.value} seeker: {e}") from e
+    return factory
+
+
+def build_program(config: ControllerConfig) -> DrillingProgram:
+    """The drilling program with the configured seeker, starting at the configured WOB0/RPM0."""
+    s = config.seeker
+    return DrillingProgram(config.program, seeker_factory(s), s.resolved_wob0_kg, s.resolved_rpm)
