@@ -29,8 +29,11 @@ class SlidingMoments:
     this); otherwise it starts empty and grows to ``window`` samples.
     """
 
-    #: Relative pivot threshold below which a regression is reported as degenerate (no excitation).
+    #: Collinearity threshold (relative determinant / pivot) below which a regression is degenerate.
     DEGENERATE_RTOL = 1e-12
+    #: Regressor variance, relative to its squared mean, below which it is constant (no excitation).
+    #: Rounding of centred data leaves ~1e-32 relative, real excitation of 1 ppm gives 1e-12.
+    CONSTANT_RTOL = 1e-24
 
     def __init__(self, n_columns: int, window: int, *, prefill_zeros: bool = False) -> None:
         if n_columns < 1:
@@ -137,7 +140,7 @@ class SlidingMoments:
         for i, a in enumerate(x_columns):
             # A regressor that does not vary (relative to its magnitude) carries no gradient information.
             mean_a = self.mean(a)
-            if not cov[i][i] > self.DEGENERATE_RTOL * self._count * (mean_a * mean_a + 1e-300):
+            if not cov[i][i] > self.CONSTANT_RTOL * self._count * (mean_a * mean_a + 1e-300):
                 return None
         rhs = [self._centred_cov(a, y_column) for a in x_columns]
         return _solve_spd(cov, rhs, self.DEGENERATE_RTOL)
