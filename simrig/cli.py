@@ -1,0 +1,175 @@
+"""Command line of the simulated rig: ``python -m simrig run|demo`` (also ``rig-simrig``).
+
+``run`` puts the lab rig on a CAN bus: any python-can bus (``-i/-c`` and friends, python-can's
+own options) or, with ``--serve-can HOST:PORT``, a python-can-remote server on its own virtual
+bus in this process, so other processes can join with ``-i remote -c ws://HOST:PORT/``.
+``demo`` (alias ``bench``, for ``make bench`` until the three-process bench lands) runs a short
+in-process drill-off and prints WOB vs ROP with and without the founder layer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+
+import can
+from can.cli import add_bus_arguments, create_bus_from_namespace
+
+from gateway.errors import ConfigError
+from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
+from simrig.demo import drill_off, format_table
+from simrig.formations import FORMATIONS, by_name
+from simrig.founder import founder_rop
+from simrig.node import SimRigNode
+from simrig.plant import LabRig, LabRigConfig
+
+logger = logging.getLogger(__name__)
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
+    default = argparse.SUPPRESS if suppress else False
+    parser.add_argument("--debug", action="store_true", default=default,
+                        help="show tracebacks and debug logging")
+    parser.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS if suppress else 0,
+                        help="more logging (-v info, -vv debug)")
+
+
+def _add_rig_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--formation", choices=sorted(FORMATIONS), default="A", type=str.upper,
+                        help="rock sample: A (concrete A, UCS 25 MPa), B (concrete B, UCS 35 MPa) or "
+                             "AB (20 cm of A over 40 cm of B, Article 2 Experiment 4); default A")
+    parser.add_argument("--founder", action=argparse.BooleanOptionalAction, default=None,
+                        help="simulated-founder layer of Article 2 Eq. 17 on the bit's ROP above 7 cm/min "
+                             "(default: on, as in the experiments)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+
+
+def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    parser = subparsers.add_parser(
+        "run", help="run the simulated rig as a CAN node",
+        description="Run the simulated Drillbotics lab rig as a CAN node speaking gateway/rig.dbc: "
+                    "50 Hz rig steps, measurement frames at their DBC cycle times, RIG_CLOCK every step.")
+    _add_common(parser, suppress=True)
+    add_bus_arguments(parser)
+    parser.add_argument("--serve-can", metavar="HOST:PORT", default=None,
+                        help="host a python-can-remote server on its own virtual bus (for machines without "
+                             f"kernel CAN); HOST defaults to {DEFAULT_HOST}, PORT 0 picks a free port. "
+                             "Prints the ws:// URL clients use with -i remote -c URL")
+    parser.add_argument("--speed", type=_positive_float, default=1.0,
+                        help="rig time per wall time (default 1; larger runs faster, flat out if the "
+                             "machine cannot keep up); carried in RIG_CLOCK")
+    _add_rig_arguments(parser)
+    parser.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS",
+                        help="stop after this much rig time (default: run until Ctrl-C / SIGTERM)")
+    parser.set_defaults(func=run_command)
+
+
+def add_demo_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    parser = subparsers.add_parser(
+        "demo", aliases=["bench"], help="short in-process drill-off (no bus): WOB vs ROP, founder effect",
+        description="Drill-off test on the simulated rig in this process: hold WOB steps with a PI "
+                    "autodriller, measure ROP from the encoder, in concrete A with and without the "
+                    "founder layer and in concrete B, until the top drive stalls.")
+    _add_common(parser, suppress=True)
+    parser.add_argument("--rpm", type=_positive_float, default=200.0, help="top-drive speed (default 200 rpm)")
+    parser.add_argument("--hold", type=_positive_float, default=20.0, metavar="SECONDS",
+                        help="rig time per WOB level (default 20 s; ROP from its second half)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    parser.set_defaults(func=demo_command)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="simrig", description="The simulated Drillbotics lab rig on a CAN bus.")
+    _add_common(parser, suppress=False)
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_run_parser(subparsers)
+    add_demo_parser(subparsers)
+    return parser
+
+
+def make_rig(formation: str, founder: bool | None, seed: int) -> LabRig:
+    """The lab rig for the CLI options (``founder=None`` keeps the preset's founder layers)."""
+    stack = by_name(formation)
+    if founder is not None:
+        stack = stack.with_founder(founder)
+    return LabRig(LabRigConfig(formation=stack), rng=seed)
+
+
+def run_command(ns: argparse.Namespace) -> int:
+    """``simrig run``: build the rig and bus, pace the node until the duration or a signal."""
+    bus_options = {"interface", "channel"} & set(vars(ns))
+    if ns.serve_can is not None and bus_options:
+        raise ConfigError("--serve-can hosts its own virtual bus; do not combine it with --interface/--channel")
+    rig = make_rig(ns.formation, ns.founder, ns.seed)
+    server = None
+    if ns.serve_can is not None:
+        host, port = parse_host_port(ns.serve_can)
+        if host not in ("127.0.0.1", "localhost", "::1"):
+            logger.warning("serving CAN on %s: reachable from other machines", host)
+        server = start_can_server(host, port)
+        bus: can.BusABC = can.Bus(interface="virtual", channel=server.channel)
+        print(f"simrig: python-can-remote server at {server.url} (virtual channel {server.channel})", flush=True)
+    else:
+        try:
+            bus = create_bus_from_namespace(ns)
+        except argparse.ArgumentError as e:
+            cause = e.__cause__ or e
+            raise ConfigError(f"Cannot open the CAN bus ({type(cause).__name__}: {cause}); give "
+                              "--interface/--channel (or a python-can config file) or --serve-can HOST:PORT") from e
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    node = SimRigNode(bus, rig, speed=ns.speed)
+    logger.info("simrig on %s: formation %s, speed %g, seed %d", bus.channel_info, ns.formation, ns.speed, ns.seed)
+    try:
+        node.run(duration_s=ns.duration, stop=stop)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.shutdown()
+        if server is not None:
+            server.stop()
+    c = node.counters
+    print(f"simrig: stopped at rig time {rig.t_s:.2f} s: {c.tx_frames} frames sent, {c.rx_commands} commands, "
+          f"{c.bad_total} bad frames {dict(c.bad_frames)}, timeouts {dict(c.command_timeouts)}, "
+          f"{c.link_errors} link errors", flush=True)
+    return 0
+
+
+def demo_command(ns: argparse.Namespace) -> int:
+    """``simrig demo``: drill-off tables for A without/with founder and B."""
+    columns = {
+        "A, no founder": drill_off(by_name("A").with_founder(False), rpm=ns.rpm, hold_s=ns.hold, seed=ns.seed),
+        "A, founder (Eq. 17)": drill_off(by_name("A"), rpm=ns.rpm, hold_s=ns.hold, seed=ns.seed),
+        "B": drill_off(by_name("B"), rpm=ns.rpm, hold_s=ns.hold, seed=ns.seed),
+    }
+    print(f"Drill-off on the simulated lab rig at {ns.rpm:g} rpm ({ns.hold:g} s per WOB level, ROP from the encoder)")
+    print(format_table(columns))
+    print(f"Founder layer (Eq. 17): raw 7 -> {founder_rop(7.0):.2f}, 10 -> {founder_rop(10.0):.2f}, "
+          f"13 -> {founder_rop(13.0):.2f} cm/min. The top drive stalls above 7.2 N.m (about 50 kg).")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    level = logging.DEBUG if ns.debug or ns.verbose >= 2 else logging.INFO if ns.verbose == 1 else logging.WARNING
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return int(ns.func(ns))
+    except Exception as e:  # the CLI's edge: one line unless --debug
+        if ns.debug:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 1
