@@ -55,6 +55,9 @@ class RigDeployment:
     connect_for: Mapping[str, Sequence[str]] = field(default_factory=dict)
     #: Read ``<identity>.password`` from ``secrets_dir``; False writes a placeholder.
     with_passwords: bool = True
+    #: Where the services will find the secrets at run time, if not ``secrets_dir`` (installing
+    #: into a staging root reads ``<root>/etc/rigbus/tls`` but must name ``/etc/rigbus/tls``).
+    runtime_secrets_dir: Path | None = None
 
     def __post_init__(self) -> None:
         if not _RIG_ID_RE.match(self.rig_id):
@@ -86,7 +89,7 @@ def _password(dep: RigDeployment, identity: str) -> str:
 
 
 def _secret_path(dep: RigDeployment, name: str) -> str:
-    return json.dumps(str(dep.secrets_dir / name))
+    return json.dumps(str((dep.runtime_secrets_dir or dep.secrets_dir) / name))
 
 
 def render_router(dep: RigDeployment) -> str:
@@ -155,6 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--rig-id", required=True)
     parser.add_argument("--secrets-dir", required=True, type=Path,
                         help="directory written by make-rig-certs.sh (paths are put into the configs as given)")
+    parser.add_argument("--runtime-secrets-dir", type=Path, default=None,
+                        help="secrets directory as the services see it, if not --secrets-dir")
     parser.add_argument("--out-dir", required=True, type=Path)
     parser.add_argument("--router-listen", action="append", default=[], metavar="ENDPOINT",
                         help="router listen endpoint (repeatable; default tls/0.0.0.0:7447)")
@@ -178,6 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             router_connect=args.router_connect or ("tls/localhost:7447",),
             connect_for=_parse_connect_for(args.connect_for),
             with_passwords=not args.no_passwords,
+            runtime_secrets_dir=args.runtime_secrets_dir,
         )
         write_all(dep, args.out_dir)
     except RenderError as e:
