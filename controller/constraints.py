@@ -36,18 +36,19 @@ class AprioriLimits:
 
     @staticmethod
     def _allow(base: float, amplitude: float, delta: float, lo: float, hi: float, margin: float) -> float:
-        if delta > 0.0 and base + amplitude + margin >= hi:
-            return 0.0
-        if delta < 0.0 and base - amplitude - margin <= lo:
-            return 0.0
+        # Clip rather than only reject, so the last allowed step cannot overshoot the margin.
+        if delta > 0.0:
+            return min(delta, max(0.0, hi - amplitude - margin - base))
+        if delta < 0.0:
+            return max(delta, min(0.0, lo + amplitude + margin - base))
         return delta
 
     def allow_wob(self, wob0_kg: float, amplitude_kg: float, delta_kg: float) -> float:
-        """``delta_kg`` if moving the base WOB by it is allowed, else 0."""
+        """``delta_kg`` clipped so that ``WOB_0 +- A +- margin`` stays inside the limits (0 once there)."""
         return self._allow(wob0_kg, amplitude_kg, delta_kg, self.wob_min_kg, self.wob_max_kg, self.margin_wob_kg)
 
     def allow_rpm(self, rpm0: float, amplitude: float, delta: float) -> float:
-        """``delta`` if moving the base RPM by it is allowed, else 0."""
+        """``delta`` clipped so that ``RPM_0 +- A +- margin`` stays inside the limits (0 once there)."""
         return self._allow(rpm0, amplitude, delta, self.rpm_min, self.rpm_max, self.margin_rpm)
 
     def clamp_wob(self, wob_kg: float) -> float:

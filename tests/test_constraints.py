@@ -15,6 +15,8 @@ def test_apriori_rejects_increase_near_upper_limit_only() -> None:
     assert limits.allow_wob(46.5, 2.5, 0.01) == 0.0
     assert limits.allow_wob(46.5, 2.5, -0.01) == -0.01
     assert limits.allow_wob(40.0, 2.5, 0.01) == 0.01
+    # a step that would overshoot is clipped to the margin: 46.4 + 2.5 + 1 + 0.1 = 50
+    assert limits.allow_wob(46.4, 2.5, 0.5) == pytest.approx(0.1)
 
 
 def test_apriori_rejects_decrease_near_lower_limit_and_clamps() -> None:
