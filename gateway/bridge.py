@@ -26,7 +26,7 @@ from gateway.canlink import BusFactory, CanLink
 from gateway.codec import CounterTracker, RigCodec, TxCounter
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
-from gateway.control import WATCHED_FRAMES, ControlCore, DriveCommands
+from gateway.control import WATCHED_FRAMES, ControlCore, CycleResult, DriveCommands
 from gateway.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.health import Health
 from gateway.keys import CONTRACT_VERSION, RigKeys
@@ -88,10 +88,16 @@ class Gateway:
         self._state_seq = 0
         self._t0_mono = time.monotonic()
         self.dropped_events = 0
+        self._published_state: GatewayState | None = None
         self.exception: BaseException | None = None
 
     # --- lifecycle ------------------------------------------------------------------------------
-    def start(self) -> None:
+    def start(self, threads: bool = True) -> None:
+        """Declare the Zenoh entities and start the CAN reader and control threads.
+
+        ``threads=False`` (tests, deterministic): open the bus now and let the caller drive
+        everything with :meth:`poll`.
+        """
         s, k = self.session, self.keys
         enc = zenoh.Encoding(ENCODING)
         self._pub_meas = s.declare_publisher(k.meas, encoding=enc, congestion_control=zenoh.CongestionControl.DROP,
@@ -105,22 +111,31 @@ class Gateway:
         self._declared.append(s.declare_queryable(k.config_gateway, self._on_config_query))
         self._declared.append(s.declare_queryable(k.tare, self._on_tare_query))
         self._token = s.liveliness().declare_token(k.alive_gateway)
+        if not threads:
+            self.link.open_now()
+            return
         self._thread = threading.Thread(target=self._run_guarded, name="gateway-control", daemon=True)
         self._thread.start()
         self.link.start()
         logger.warning("gateway for rig %s started on %s", self.cfg.rig_id, self.bus_description or "CAN")
 
     def stop(self) -> None:
+        """Stop the threads, command the drives to stop (hoist quick stop, top drive ramp down), close."""
         self._stop.set()
-        self.link.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for entity in self._declared:
+        self._send_shutdown()
+        self.link.stop()
+        for entity in [*self._declared, self._token, self._pub_meas, self._pub_state]:
             entity.undeclare()
         self._declared.clear()
-        self._token.undeclare()
-        self._pub_meas.undeclare()
-        self._pub_state.undeclare()
+
+    def _send_shutdown(self) -> None:
+        if not self.link.up:
+            return
+        hold = {"velocity_setpoint": 0.0, "enable": 0, "reset": 0}
+        spin_down = {"rpm_setpoint": 0.0, "enable": 0, "reset": 0}
+        self._send(DriveCommands(hold, spin_down))
 
     def __enter__(self) -> Gateway:
         self.start()
@@ -167,6 +182,51 @@ class Gateway:
         if self.exception is not None:
             raise self.exception
 
+    def _dispatch(self, event: Event, a: Any, b: Any) -> None:
+        if event is Event.FRAME:
+            self._handle_frame(a)
+        elif event is Event.COMMAND:
+            self._handle_command(a, b)
+        elif event is Event.LINK:
+            self._handle_link(a, b)
+        elif event is Event.TARE:
+            self._handle_tare(a)
+
+    def poll(self, max_frames: int = 10000) -> int:
+        """Manual mode: handle every queued event and every frame waiting on the bus; no waiting."""
+        handled = 0
+        while True:
+            try:
+                event, a, b = self._events.get_nowait()
+            except queue.Empty:
+                break
+            self._dispatch(event, a, b)
+            handled += 1
+        if not self.link.up:
+            self.link.open_now()
+        for _ in range(max_frames):
+            msg = self.link.recv_now(0.0)
+            if msg is None:
+                break
+            self._handle_frame(msg)
+            handled += 1
+        while True:  # link events raised by the frames just handled
+            try:
+                event, a, b = self._events.get_nowait()
+            except queue.Empty:
+                break
+            self._dispatch(event, a, b)
+        return handled
+
+    def wait_event(self, timeout_s: float) -> bool:
+        """Manual mode: block until a Zenoh event is queued (True) or ``timeout_s`` passes."""
+        deadline = time.monotonic() + timeout_s
+        while self._events.empty():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.0005)
+        return True
+
     def _run(self) -> None:
         state_period = 1.0 / self.cfg.publish.state_hz
         next_state = time.monotonic()
@@ -174,16 +234,9 @@ class Gateway:
             timeout = max(0.0, min(next_state, self._next_fallback_cycle or next_state) - time.monotonic())
             try:
                 event, a, b = self._events.get(timeout=min(timeout, 0.05))
+                self._dispatch(event, a, b)
             except queue.Empty:
-                event = None
-            if event is Event.FRAME:
-                self._handle_frame(a)
-            elif event is Event.COMMAND:
-                self._handle_command(a, b)
-            elif event is Event.LINK:
-                self._handle_link(a, b)
-            elif event is Event.TARE:
-                self._handle_tare(a)
+                pass
             now = time.monotonic()
             self._fallback_clock(now)
             if now >= next_state:
@@ -206,10 +259,6 @@ class Gateway:
         if frame.name in OWN_FRAMES:
             return
         if frame.name == "RIG_CLOCK":
-            if self.core.rig_time_s is not None and frame.signals["time"] < self.core.rig_time_s - 1.0:
-                logger.warning("rig clock jumped back %.3f -> %.3f s: rig restarted", self.core.rig_time_s,
-                               frame.signals["time"])
-                self.core.forget_frames()
             self._clock_mono = time.monotonic()
             self._clock_seen = True
             self.clock_source = ClockSource.RIG_CLOCK
@@ -217,8 +266,8 @@ class Gateway:
             if self._bus_ts0 is None:
                 self._bus_ts0 = msg.timestamp
             self.core.advance_time(max(self.core.rig_time_s or 0.0, msg.timestamp - self._bus_ts0))
-        if self.core.on_frame(frame):
-            self._run_cycle()
+        for result in self.core.ingest(frame):
+            self._publish_cycle(result)
 
     def _fallback_clock(self, now_mono: float) -> None:
         """Keep rig time and cycles going without RIG_CLOCK frames (real rig, or the clock died)."""
@@ -238,12 +287,14 @@ class Gateway:
         self._run_cycle()
 
     def _run_cycle(self) -> None:
-        before = self.core.supervisor.state
-        commands, meas = self.core.cycle()
+        self._publish_cycle(self.core.cycle())
+
+    def _publish_cycle(self, result: CycleResult) -> None:
+        commands, meas = result
         self._send(commands)
         if meas is not None:
             self._pub_meas.put(meas.to_payload())
-        if self.core.supervisor.state is not before:
+        if self.core.decision.state is not self._published_state:
             self.publish_state()
 
     def _send(self, commands: DriveCommands) -> None:
@@ -342,4 +393,5 @@ class Gateway:
         }
 
     def publish_state(self) -> None:
+        self._published_state = self.core.decision.state
         self._pub_state.put(pack(self.state_snapshot()))

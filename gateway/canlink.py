@@ -122,25 +122,35 @@ class CanLink:
                 self._stop.wait(self.backoff_s)
                 self.backoff_s = min(self.cfg.reconnect_max_s, self.backoff_s * 2)
                 continue
-            bus = self._bus
-            if bus is None:
-                continue
-            try:
-                msg = bus.recv(timeout=self.cfg.recv_timeout_s)
-            except BUS_FAILURES as e:
-                self.recv_failures += 1
-                self._link_down(f"recv failed: {type(e).__name__}: {e}")
-                self._close_bus()
-                continue
-            if not self.up:  # a send failed meanwhile: reopen
-                self._close_bus()
-                continue
-            if msg is None:
-                continue
-            if msg.is_error_frame:
-                self.error_frames += 1
-            self._record(msg)
-            self._on_message(msg)
+            msg = self.recv_now(self.cfg.recv_timeout_s)
+            if msg is not None:
+                self._on_message(msg)
+
+    def open_now(self) -> bool:
+        """Open the bus in the calling thread (manual mode, without :meth:`start`)."""
+        return self._bus is not None or self._open()
+
+    def recv_now(self, timeout_s: float = 0.0) -> can.Message | None:
+        """Receive one frame (recorded, error frames counted); a failure takes the link down."""
+        bus = self._bus
+        if bus is None:
+            return None
+        try:
+            msg = bus.recv(timeout=timeout_s)
+        except BUS_FAILURES as e:
+            self.recv_failures += 1
+            self._link_down(f"recv failed: {type(e).__name__}: {e}")
+            self._close_bus()
+            return None
+        if not self.up:  # a send failed meanwhile: reopen
+            self._close_bus()
+            return None
+        if msg is None:
+            return None
+        if msg.is_error_frame:
+            self.error_frames += 1
+        self._record(msg)
+        return msg
 
     def _record(self, msg: can.Message) -> None:
         if self._writer is not None:

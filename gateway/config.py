@@ -27,7 +27,7 @@ class Limits:
     max_rpm: float = 250.0
     max_hoist_speed_m_s: float = 0.02  # |velocity| in any mode, up or down
     travel_min_m: float = 0.0  # upper end of travel (position grows downward)
-    travel_max_m: float = 2.5  # lower end of travel
+    travel_max_m: float = 1.45  # lower end of travel (the simulated rig stops at 1.5 m)
     max_torque_nm: float = 6.5  # filtered torque above this backs the autodriller off
     rpm_ramp_rpm_s: float = 100.0  # top-drive ramp-rate limit in normal operation
 
@@ -37,7 +37,7 @@ class AutodrillerConfig:
     """PI(D) autodriller on filtered WOB -> hoist velocity (thesis Eq. 2.1)."""
 
     kp_m_s_per_kg: float = 1.0e-4
-    ki_m_s2_per_kg: float = 4.0e-5
+    ki_m_s2_per_kg: float = 5.0e-5
     kd_m_per_kg: float = 0.0  # usually 0: the derivative amplifies WOB noise
     max_down_m_s: float = 0.002  # autodriller output limit, lowering (positive)
     max_up_m_s: float = 0.002  # autodriller output limit, lifting (magnitude)
@@ -83,9 +83,9 @@ class LinkConfig:
 class LoadcellConfig:
     """Hook load -> WOB: WOB = hook load - tare."""
 
-    tare_kg: float = 0.0  # initial tare (guide frame + top drive weight); re-zero with the tare queryable
+    tare_kg: float = 30.0  # initial tare: guide frame + top drive (30 kg on the simulated rig); see tare
     on_bottom_kg: float = 2.0  # filtered WOB above this means the bit is on bottom
-    wob_filter_tau_s: float = 0.15  # low pass for wob_filt_kg (meas, safe stop, autodriller)
+    wob_filter_tau_s: float = 0.5  # low pass for wob_filt_kg (meas, safe stop, autodriller)
     torque_filter_tau_s: float = 0.5  # low pass on torque (torque limit)
 
 

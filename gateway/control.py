@@ -1,6 +1,6 @@
 """The gateway's control cycle: latest frames + accepted commands -> drive commands and ``meas``.
 
-Pure and single-threaded: :class:`ControlCore` is fed decoded frames (:meth:`on_frame`) and raw
+Pure and single-threaded: :class:`ControlCore` is fed decoded frames (:meth:`ingest`) and raw
 command payloads (:meth:`on_command`) and, once per rig cycle, :meth:`cycle` runs the safety
 supervisor and the autodriller and returns the HOIST_CMD / TOPDRIVE_CMD signals to send plus the
 ``meas`` sample. Rig time comes from RIG_CLOCK frames; a rig without one calls
@@ -19,10 +19,21 @@ from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.health import Health
 from gateway.payload import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
-from gateway.safety import GatewayState, HoistAction, SafetyDecision, SafetyInputs, SafetySupervisor, TopdriveAction
+from gateway.safety import (
+    HOIST_FAULT_MASK,
+    TOPDRIVE_FAULT_MASK,
+    GatewayState,
+    HoistAction,
+    SafetyDecision,
+    SafetyInputs,
+    SafetySupervisor,
+    TopdriveAction,
+)
 
 logger = logging.getLogger(__name__)
 
+#: Fault bit 0 of both drive status frames: comm_timeout (DBC CM_ BO_ 512 / 528).
+COMM_TIMEOUT_BIT = 0b1
 #: Status frames whose age the supervisor watches (status_timeout_s).
 WATCHED_FRAMES = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 CLOCK_FRAME = "RIG_CLOCK"
@@ -36,11 +47,18 @@ class DriveCommands:
     topdrive: dict[str, float | int] | None
 
 
+CycleResult = tuple[DriveCommands, Measurement | None]
+
+
 class ControlCore:
     """Everything the gateway decides, driven by frames, commands and rig cycles."""
 
     #: Largest dt a cycle integrates over, rig seconds (a gap in the clock is not a long step).
     MAX_DT_S = 0.1
+    #: A rig clock this far behind the last one means the rig restarted, s.
+    CLOCK_JUMP_S = 1.0
+    #: Minimum rig time between automatic resets of a comm_timeout-only drive fault, s.
+    AUTO_RESET_INTERVAL_S = 0.5
 
     def __init__(self, cfg: GatewayConfig, health: Health | None = None) -> None:
         self.cfg = cfg
@@ -63,19 +81,43 @@ class ControlCore:
         self.velocity_out_m_s = 0.0
         self.decision: SafetyDecision = self.supervisor._decide()
         self._reset_cycles = 0
+        self._last_auto_reset_s = -float("inf")
+        self.auto_resets = 0
+        self.cycle_pending = False
+        self._since_cycle: set[str] = set()
         self._last_cycle_s: float | None = None
         self.meas_seq = 0
 
     # --- inputs -------------------------------------------------------------------------------
-    def on_frame(self, frame: DecodedFrame) -> bool:
-        """Store a decoded frame; returns True for a RIG_CLOCK frame (run :meth:`cycle` now)."""
+    def ingest(self, frame: DecodedFrame) -> list[CycleResult]:
+        """Store a decoded frame and run the cycles that are due (zero, one or two).
+
+        A rig step is complete once its RIG_CLOCK and a fresh HOIST_STATUS, TOPDRIVE_STATUS and
+        LOADCELL are in, whatever order the rig sends them in: the cycle runs on the last of
+        them, so ``meas`` holds the data of one rig step. A new clock frame first flushes a cycle
+        still pending from the step before (a status frame was lost).
+        """
+        results: list[CycleResult] = []
         if frame.name == CLOCK_FRAME:
+            if self.cycle_pending:
+                results.append(self.cycle())
+            if self.rig_time_s is not None and frame.signals["time"] < self.rig_time_s - self.CLOCK_JUMP_S:
+                logger.warning("rig clock jumped back %.3f -> %.3f s: rig restarted", self.rig_time_s,
+                               frame.signals["time"])
+                self.forget_frames()
+                self.gate.new_epoch()
+                self._last_cycle_s = None
             self.rig_time_s = frame.signals["time"]
             self.speed = frame.signals.get("speed", 1.0)
+            self.cycle_pending = True
         self.signals[frame.name] = frame.signals
         if self.rig_time_s is not None:
             self.rx_time_s[frame.name] = self.rig_time_s
-        return frame.name == CLOCK_FRAME
+        if frame.name in WATCHED_FRAMES:
+            self._since_cycle.add(frame.name)
+        if self.cycle_pending and self._since_cycle.issuperset(WATCHED_FRAMES):
+            results.append(self.cycle())
+        return results
 
     def advance_time(self, now_s: float) -> None:
         """Set rig time from the bus (rigs without a RIG_CLOCK frame)."""
@@ -166,8 +208,10 @@ class ControlCore:
             upper_limit=bool(io.get("upper_limit", 0)),
         )
 
-    def cycle(self) -> tuple[DriveCommands, Measurement | None]:
+    def cycle(self) -> CycleResult:
         """One rig cycle at the current rig time: safety, autodriller, drive commands, ``meas``."""
+        self.cycle_pending = False
+        self._since_cycle.clear()
         now = self.rig_time_s
         if now is None:
             return DriveCommands(None, None), None
@@ -184,8 +228,24 @@ class ControlCore:
             logger.warning("state %s -> %s (%s)", previous_state, self.decision.state, ", ".join(self.decision.reasons))
             if self.decision.state in (GatewayState.SAFE_STOP, GatewayState.ESTOP, GatewayState.LINK_LOST):
                 self._stop_everything()
+        self._auto_reset(now)
         commands = self.drive_commands(dt)
         return commands, self.measurement(now)
+
+    def _auto_reset(self, now_s: float) -> None:
+        """Clear a drive fault that is only comm_timeout (our own silence, e.g. a link outage).
+
+        Any other latched fault (stall, overload, drive fault) waits for an explicit cmd/reset.
+        """
+        if self.decision.state is GatewayState.ESTOP or now_s - self._last_auto_reset_s < self.AUTO_RESET_INTERVAL_S:
+            return
+        faults = [int(self.signals.get(n, {}).get("fault", 0)) for n in ("HOIST_STATUS", "TOPDRIVE_STATUS")]
+        others = faults[0] & HOIST_FAULT_MASK or faults[1] & TOPDRIVE_FAULT_MASK
+        if any(f & COMM_TIMEOUT_BIT for f in faults) and not others:
+            logger.warning("drive comm_timeout latched (faults 0x%02X/0x%02X): sending a reset pulse", *faults)
+            self._reset_cycles = 1
+            self._last_auto_reset_s = now_s
+            self.auto_resets += 1
 
     def drive_commands(self, dt_s: float = 0.0) -> DriveCommands:
         """Drive command signals for the current decision; ``dt_s = 0`` for an immediate resend."""
