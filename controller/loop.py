@@ -46,8 +46,9 @@ class EventKind(Enum):
     TARE_REPLY = "tare_reply"
 
 
-#: ``state/gateway`` ``state`` values in which the controller may command the rig.
-HEALTHY_GATEWAY_STATES = frozenset({"ready", "running", "idle", "ok", "drilling"})
+#: ``state/gateway`` ``state`` values in which the controller may command the rig
+#: (gateway.safety.GatewayState; SAFE_STOP, ESTOP and LINK_LOST are not).
+HEALTHY_GATEWAY_STATES = frozenset({"IDLE", "ACTIVE"})
 
 
 def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:
@@ -55,7 +56,7 @@ def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:
     value = state.get("state")
     if not isinstance(value, str):
         return False, "state/gateway has no state field"
-    if value.lower() in HEALTHY_GATEWAY_STATES and not state.get("estop", False):
+    if value.upper() in HEALTHY_GATEWAY_STATES and state.get("estop", False) is not True:
         return True, ""
     return False, f"gateway state {value}"
 
@@ -83,6 +84,7 @@ def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
         "reactive_active": rep.reactive_active,
         "penalty_kg": rep.penalty_kg,
         "depth_m": status.depth_m,
+        "max_depth_m": status.max_depth_m,
         "tag_pos_m": status.tag_pos_m,
         "halts": status.halts,
     }
@@ -230,7 +232,7 @@ class ControllerLoop:
                 self._lost("gateway liveliness token gone")
             elif kind is EventKind.TARE_REPLY:
                 ok, payload = data
-                self.program.on_tare_result(ok, _describe(payload))
+                self._handle_tare_reply(ok, payload)
             try:
                 event = self._events.get_nowait()
             except queue.Empty:
@@ -269,6 +271,17 @@ class ControllerLoop:
         self._gw_healthy, self._gw_reason = healthy, reason
         if not healthy:
             self._lost(reason)
+
+    def _handle_tare_reply(self, ok: bool, payload: bytes) -> None:
+        """A Zenoh ok-reply is a success only if its map says ``ok: true`` (the gateway may refuse)."""
+        try:
+            reply = telemetry(payload)
+        except PayloadError as e:
+            self.stats.bad_payloads += 1
+            self.program.on_tare_result(False, f"bad tare reply: {e}")
+            return
+        accepted = ok and reply.get("ok") is True
+        self.program.on_tare_result(accepted, str(reply.get("error", "")) if not accepted else str(reply))
 
     def _supervise(self, now: float) -> None:
         if self._gw_healthy and now - self._gw_state_wall > self.GATEWAY_STATE_TIMEOUT_S:
@@ -319,9 +332,3 @@ class ControllerLoop:
         if self._on_status is not None:
             self._on_status(self.program.status)
 
-
-def _describe(payload: bytes) -> str:
-    try:
-        return str(telemetry(payload))
-    except PayloadError:
-        return payload[:80].decode("utf-8", "replace")

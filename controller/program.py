@@ -68,6 +68,8 @@ class ProgramConfig:
     tag_speed_m_s: float = 0.002
     #: Filtered WOB that counts as "on bottom" while tagging, kg (well above the filtered noise).
     tag_wob_kg: float = 4.0
+    #: Time at the start of tagging over which the off-bottom WOB level is averaged, s.
+    tag_baseline_s: float = 1.0
     #: WOB held while ramping RPM on bottom, kg.
     ramp_rpm_wob_kg: float = 2.0
     #: RPM ramp rate, rpm/s.
@@ -94,6 +96,8 @@ class ProgramConfig:
     tare_attempts: int = 3
     #: Measured |RPM| below this counts as stopped, rpm.
     stopped_rpm: float = 2.0
+    #: ... for this long, s.
+    stopped_confirm_s: float = 0.5
     #: Use the gateway's filtered WOB (``wob_filt_kg``) for the seeker instead of the raw one.
     use_filtered_wob: bool = True
     #: Kalman filter (ROP from block position): process noise on ROP, m/s^2.
@@ -133,7 +137,8 @@ class ProgramStatus:
     rpm_sp: float = 0.0
     rop_m_h: float = 0.0
     mse_mpa: float = 0.0
-    depth_m: float = 0.0
+    depth_m: float = 0.0  # block below the tag point now, m
+    max_depth_m: float = 0.0  # deepest block position below the tag point so far, m
     tag_pos_m: float | None = None
     seeker: SeekerState = field(default_factory=SeekerState)
     halts: int = 0
@@ -179,6 +184,9 @@ class DrillingProgram:
         self._tare_done = False
         self._still_since: float | None = None
         self._lift_start_pos: float | None = None
+        self._baseline_sum = 0.0
+        self._baseline_n = 0
+        self._wob_baseline_kg = 0.0
         self._rpm_cmd = 0.0
         self._wob_cmd = 0.0
         self._off_bottom_pos: float | None = None
@@ -214,6 +222,7 @@ class DrillingProgram:
         if self.phase in DRILLING_PHASES:
             self._enter(Phase.PULL_OFF, "stop requested")
         elif self.phase in (Phase.TARE, Phase.TAG_BOTTOM):
+            self._still_since = None
             self._enter(Phase.STOP_ROTATION, "stop requested")
         elif self.phase in SILENT_PHASES:
             self._enter(Phase.DONE, "stop requested")
@@ -244,6 +253,7 @@ class DrillingProgram:
                                       self._bit_area_mm2)
         if self.status.tag_pos_m is not None:
             self.status.depth_m = meas.block_pos_m - self.status.tag_pos_m
+            self.status.max_depth_m = max(self.status.max_depth_m, self.status.depth_m)
         if self.phase not in SILENT_PHASES and self.phase is not Phase.DONE:
             fault = _fault_of(meas)
             if fault:
@@ -282,6 +292,7 @@ class DrillingProgram:
     def _tare(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
         if self._tare_done:
+            self._baseline_sum, self._baseline_n = 0.0, 0
             self._enter(Phase.TAG_BOTTOM, "")
             return self._tag(meas, dt_s)
         self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
@@ -313,8 +324,16 @@ class DrillingProgram:
 
     def _tag(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
-        # The filtered WOB: the raw load cell is far too noisy (Fig. 6) to tag on one sample.
-        if meas.wob_filt_kg >= cfg.tag_wob_kg:
+        # Tag on the filtered WOB (the raw load cell is far too noisy, Fig. 6) relative to its
+        # off-bottom level while lowering: a tare taken from a noisy sample leaves an offset.
+        lowering = Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
+        if self._elapsed() < cfg.tag_baseline_s:
+            self._baseline_sum += meas.wob_filt_kg
+            self._baseline_n += 1
+            return lowering
+        baseline = self._baseline_sum / self._baseline_n if self._baseline_n else 0.0
+        if meas.wob_filt_kg - baseline >= cfg.tag_wob_kg:
+            self._wob_baseline_kg = baseline
             self.status.tag_pos_m = meas.block_pos_m
             self._wob_cmd = cfg.ramp_rpm_wob_kg
             self._enter(Phase.RAMP_RPM, f"tagged at {meas.block_pos_m:.4f} m")
@@ -322,7 +341,7 @@ class DrillingProgram:
         if meas.lower_limit:
             self.halt("lower travel limit reached without tagging bottom")
             return SILENT
-        return Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
+        return lowering
 
     def _ramp_rpm(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
@@ -365,13 +384,19 @@ class DrillingProgram:
 
     def _pull_off(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
-        if not meas.on_bottom and meas.wob_filt_kg < cfg.tag_wob_kg and self._off_bottom_pos is None:
+        # Off bottom by the same criterion as tagging (the gateway's on_bottom flag carries any
+        # tare offset); above the tag point the bit is off bottom whatever the load cell says.
+        if self._off_bottom_pos is None and meas.wob_filt_kg - self._wob_baseline_kg < cfg.tag_wob_kg:
             self._off_bottom_pos = meas.block_pos_m
-        if self._off_bottom_pos is not None and \
-                meas.block_pos_m <= self._off_bottom_pos - cfg.pull_off_clearance_m:
-            self._enter(Phase.STOP_ROTATION, "")
+        tag = self.status.tag_pos_m
+        above_tag = tag is not None and meas.block_pos_m <= tag - cfg.pull_off_clearance_m
+        if above_tag or (self._off_bottom_pos is not None
+                         and meas.block_pos_m <= self._off_bottom_pos - cfg.pull_off_clearance_m):
+            self._still_since = None
+            self._enter(Phase.STOP_ROTATION, self.status.reason)
             return self._stop_rotation(meas, dt_s)
         if meas.upper_limit:
+            self._still_since = None
             self._enter(Phase.STOP_ROTATION, "upper travel limit")
             return self._stop_rotation(meas, dt_s)
         return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
@@ -379,7 +404,11 @@ class DrillingProgram:
     def _stop_rotation(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
         self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
-        if self._rpm_cmd == 0.0 and abs(meas.rpm) < cfg.stopped_rpm:
+        if self._rpm_cmd != 0.0 or abs(meas.rpm) >= cfg.stopped_rpm:
+            self._still_since = None
+        elif self._still_since is None:
+            self._still_since = self._t
+        elif self._t - self._still_since >= cfg.stopped_confirm_s:
             self._enter(Phase.DONE, self.status.reason)
         return Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
 

@@ -1,0 +1,117 @@
+"""``python -m controller run``: the live controller process (drilling program over Zenoh).
+
+Options override the TOML config (``--config``), which overrides the preset. The first SIGINT /
+SIGTERM asks the program to finish (pull off bottom, stop rotation); a second one aborts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from controller.loop import ControllerLoop
+from controller.program import Phase
+from controller.runconfig import PRESETS, ControllerConfig, SeekerKind, build_program, load_config
+from gateway.keys import RigKeys
+from gateway.zenoh_args import add_zenoh_arguments, make_config
+
+logger = logging.getLogger(__name__)
+
+#: Endpoint the controller connects to when neither the options nor the config name one
+#: (the bench's gateway router).
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+#: Exit status when the run ended without reaching DONE (halted, or stopped before finishing).
+EXIT_NOT_DONE = 3
+
+
+def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``run`` subcommand."""
+    p = subparsers.add_parser("run", help="run the drilling program against a gateway over Zenoh",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", metavar="FILE", help="controller TOML file (see deploy/rig/controller.toml)")
+    p.add_argument("--rig-id", default=None, help="rig id (default: config, else sim0)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="thesis preset (default article2_lab)")
+    p.add_argument("--seeker", choices=[k.value for k in SeekerKind], default=None,
+                   help="wob (Article 2) or wob_rpm (Article 3 structure); default: the preset's")
+    p.add_argument("--wob0", type=float, default=None, metavar="KG", help="initial WOB0, kg")
+    p.add_argument("--rpm", type=float, default=None, help="RPM (RPM0 for wob_rpm)")
+    p.add_argument("--torque-limit", type=float, default=None, metavar="NM",
+                   help="torque limit for the constraint handling, N.m (default: none / the preset's)")
+    p.add_argument("--target-depth", type=float, default=None, metavar="M",
+                   help="stop at this depth below the tag point, m")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="leave after this many wall seconds")
+    p.add_argument("--exit-when-done", action="store_true", help="leave once the program is DONE")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=run_command)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> ControllerConfig:
+    """The controller config: TOML file (or defaults), then the command-line overrides."""
+    cfg = load_config(args.config) if args.config else ControllerConfig()
+    cfg = cfg.with_overrides(preset=args.preset, kind=SeekerKind(args.seeker) if args.seeker else None,
+                             wob0_kg=args.wob0, rpm=args.rpm, torque_limit_nm=args.torque_limit)
+    if args.rig_id is not None:
+        cfg.rig_id = args.rig_id
+        cfg.__post_init__()
+    if args.target_depth is not None:
+        cfg.program.target_depth_m = args.target_depth
+    if args.exit_when_done:
+        cfg.loop.exit_when_done = True
+    return cfg
+
+
+def zenoh_config(args: argparse.Namespace, cfg: ControllerConfig) -> zenoh.Config:
+    """Zenoh config: command line first, then ``[zenoh]``, then :data:`DEFAULT_CONNECT`."""
+    z = cfg.zenoh
+    connect = args.connect or z.connect
+    listen = args.listen or z.listen
+    if not connect and not listen:
+        connect = [DEFAULT_CONNECT]
+    return make_config(mode=args.mode or z.mode, connect=connect, listen=listen,
+                       config_file=args.zenoh_config or z.config_file,
+                       multicast_scouting=args.multicast_scouting, lease_ms=args.lease_ms)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the controller until DONE (with ``--exit-when-done``), ``--duration`` or a signal."""
+    cfg = config_from_args(args)
+    program = build_program(cfg)
+    with zenoh.open(zenoh_config(args, cfg)) as session:
+        loop = ControllerLoop(session, RigKeys(cfg.rig_id), program, state_hz=cfg.loop.state_hz,
+                              meas_timeout_s=cfg.loop.meas_timeout_s, tare_timeout_s=cfg.loop.tare_timeout_s,
+                              exit_when_done=cfg.loop.exit_when_done)
+        restore = _install_stop_handlers(loop.stop_event)
+        try:
+            status = loop.run(duration_s=args.duration)
+        finally:
+            restore()
+    logger.warning("controller finished in %s (%s), WOB0 %.2f kg, halts %d", status.phase.name, status.reason,
+                   status.wob0_kg, status.halts)
+    return 0 if status.phase is Phase.DONE else EXIT_NOT_DONE
+
+
+def _install_stop_handlers(stop: threading.Event) -> Any:
+    """First SIGINT/SIGTERM: graceful stop; second: KeyboardInterrupt. Returns a restore function."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        logger.warning("signal %d: finishing (pull off, stop rotation)", signum)
+        stop.set()
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+    return restore
