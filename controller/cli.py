@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from controller.reproduce.cli import add_reproduce_parser
+from controller.run_cli import add_run_parser
 from gateway.errors import RigbusError
 
 
@@ -18,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-level", default="WARNING", help="logging level (default WARNING)")
     subparsers = parser.add_subparsers(dest="command", required=True)
     add_reproduce_parser(subparsers)
+    add_run_parser(subparsers)
     return parser
 
 
