@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -435,3 +435,170 @@ def test_router_reports_a_bad_config_file(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 1
     assert done.stderr.startswith("error: ") and "router.json5" in done.stderr
+
+
+# --- end to end: real gateway and simulated rig behind the secure router ---------------------
+@dataclass
+class Proc:
+    """A child process with its output collected by a thread (no pipe can fill up)."""
+
+    name: str
+    proc: subprocess.Popen[str]
+    lines: list[str] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, name: str, argv: list[str]) -> Proc:
+        proc = subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        child = cls(name, proc)
+        threading.Thread(target=child._pump, daemon=True).start()
+        return child
+
+    def _pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, pattern: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                if pattern in line:
+                    return line
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"{self.name} never printed {pattern!r}:\n" + "".join(self.lines))
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        return self.proc.returncode
+
+
+class RigWatch:
+    """A telemetry-identity reader of ``meas`` and ``state/gateway`` (the read-only role)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.meas: Measurement | None = None
+        self.state: dict | None = None
+
+    def on_meas(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.meas = Measurement.from_payload(sample.payload.to_bytes())
+
+    def on_state(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.state = telemetry(sample.payload.to_bytes())
+
+    def wait(self, what: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if what():
+                    return True
+            time.sleep(0.02)
+        return False
+
+    def accepted_unlocked(self) -> int:
+        """Commands the gateway accepted (call with ``lock`` held, as :meth:`wait` does)."""
+        assert self.state is not None
+        return sum(self.state["counters"]["commands_accepted"].values())
+
+    def accepted(self) -> int:
+        with self.lock:
+            return self.accepted_unlocked()
+
+    def handled(self) -> int:
+        """Commands the gateway saw at all (accepted or rejected)."""
+        with self.lock:
+            assert self.state is not None
+            return self.accepted_unlocked() + int(self.state["counters"]["commands_rejected_total"])
+
+    def block_pos_m(self) -> float:
+        with self.lock:
+            assert self.meas is not None
+            return self.meas.block_pos_m
+
+    def rig_time_s(self) -> float:
+        with self.lock:
+            assert self.meas is not None
+            return self.meas.t
+
+
+@dataclass
+class LiveRig:
+    rig: SecureRig
+    watch: RigWatch
+    gateway: Proc
+    simrig: Proc
+
+
+@pytest.fixture(scope="module")
+def live_rig(secure_rig: SecureRig) -> Iterator[LiveRig]:
+    """simrig (python-can-remote on 127.0.0.1) + the real gateway with the gateway identity."""
+    simrig = Proc.start("simrig", [sys.executable, "-m", "simrig", "run", "--serve-can", "127.0.0.1:0"])
+    gateway: Proc | None = None
+    try:
+        line = simrig.wait_for("ws://", 20.0)
+        url = next(word for word in line.split() if word.startswith("ws://"))
+        gateway = Proc.start("gateway", [
+            sys.executable, "-m", "gateway", "run", "-v", "-i", "remote", "-c", url,
+            "--rig-id", secure_rig.keys.rig_id, "--zenoh-config", str(secure_rig.configs / "gateway.json5"),
+        ])
+        watch = RigWatch()
+        with zenoh.open(secure_rig.config("telemetry")) as tel:
+            subs = [tel.declare_subscriber(secure_rig.keys.meas, watch.on_meas),
+                    tel.declare_subscriber(secure_rig.keys.state_gateway, watch.on_state)]
+            # The telemetry identity reads the rig through the secure router.
+            assert watch.wait(lambda: watch.meas is not None and watch.state is not None, 30.0), (
+                "no meas/state from the gateway:\n" + "".join(gateway.lines))
+            yield LiveRig(secure_rig, watch, gateway, simrig)
+            for sub in subs:
+                sub.undeclare()
+    finally:
+        if gateway is not None:
+            gateway.stop()
+        simrig.stop()
+
+
+#: Hoist speed commanded in the end-to-end tests, m/s (down). Small, well inside the limits.
+E2E_VELOCITY_M_S = 0.02
+E2E_SEND_S = 1.5
+
+
+def drive_hoist(session: zenoh.Session, rig: LiveRig, seq0: int) -> int:
+    """Send velocity commands stamped with the rig's own time, like a controller does; bounded."""
+    seq = seq0
+    deadline = time.monotonic() + E2E_SEND_S
+    while time.monotonic() < deadline:
+        seq += 1
+        cmd = HoistCommand(HoistMode.VELOCITY, seq=seq, t=rig.watch.rig_time_s(), velocity_m_s=E2E_VELOCITY_M_S)
+        session.put(rig.rig.keys.cmd_hoist, cmd.to_payload(), congestion_control=BLOCK)
+        time.sleep(0.02)
+    return seq
+
+
+def test_e2e_telemetry_identity_cannot_move_the_hoist_controller_can(live_rig: LiveRig) -> None:
+    watch = live_rig.watch
+    handled0, pos0 = watch.handled(), watch.block_pos_m()
+    seq = int(time.time() * 1000)  # above anything the gateway accepted before
+    with zenoh.open(live_rig.rig.config("telemetry")) as tel:
+        seq = drive_hoist(tel, live_rig, seq)
+    # Two state/gateway periods later, the gateway has still seen nothing and the hoist stood still.
+    t_after = watch.rig_time_s()
+    assert watch.wait(lambda: watch.meas is not None and watch.meas.t > t_after + 1.0, 10.0)
+    assert watch.handled() == handled0, watch.state
+    assert abs(watch.block_pos_m() - pos0) < 1e-3
+    # The controller identity, same commands: accepted, and the hoist moves down.
+    accepted0, pos1 = watch.accepted(), watch.block_pos_m()
+    with zenoh.open(live_rig.rig.config("controller")) as ctl:
+        seq = drive_hoist(ctl, live_rig, seq)
+    assert watch.wait(lambda: watch.accepted_unlocked() > accepted0, 5.0), watch.state
+    assert watch.block_pos_m() - pos1 > 0.25 * E2E_VELOCITY_M_S * E2E_SEND_S, (pos1, watch.meas)
