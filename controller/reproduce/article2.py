@@ -1,0 +1,326 @@
+"""Article 2 Experiments 1-4 on the in-process lab rig (50 Hz), driven by ``WobSeeker.article2_lab``.
+
+The rig's autonomous program (Article 2 §5.2): tare off bottom, tag bottom (the pilot hole's
+floor), ramp RPM to 200 on a light WOB, ramp the WOB setpoint to WOB0, drill a few seconds at
+constant WOB, then hand the WOB setpoint to the seeker (whose first excitation period runs
+without adaptation) until target depth (the bit leaves the block) or the run's duration.
+
+The seeker sees what the real rig's ES saw: the tared, low-passed load-cell WOB, the raw
+(noisy) torque, the RPM reading and the ROP from the Kalman filter on the noisy guide-frame
+position, which moves at the foundered rate (the founder layer, Eq. 17, acts in the plant).
+
+CSV rows at ``ROW_HZ`` (10 Hz): ``time`` s from the start of tagging; ``WOB``/``WOB_0``/``WOB_SP``
+kg (measured filtered WOB, base, setpoint); ``RPM``; ``ROP`` cm/min (the Kalman estimate the
+seeker used); ``T`` N·m (raw reading); extras ``T_filt`` (1 s average, the reactive loop's
+input), ``WOB_true``, ``ROP_true`` (bit ROP after the founder layer), ``J``, ``dJdWOB``,
+``dTdWOB``, ``depth`` (hole depth, m), ``layer`` (0 = A, 1 = B) and ``phase`` (see :class:`Phase`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from controller.es import Sample, WobSeeker
+from controller.estimators import MovingAverage, RopKalmanFilter
+from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
+from gateway.errors import ConfigError
+from simrig.bitrock import CONCRETE_A, CONCRETE_B, LabBitRock
+from simrig.formations import FormationStack, Layer, concrete_a
+from simrig.founder import founder_rop
+from simrig.offline import LabSample, OfflineLabConfig, OfflineLabRig
+from simrig.plant import LabRigConfig
+
+COLUMNS = (
+    "time", "WOB", "WOB_0", "WOB_SP", "RPM", "ROP", "T",
+    "T_filt", "WOB_true", "ROP_true", "J", "dJdWOB", "dTdWOB", "depth", "layer", "phase",
+)  # fmt: skip
+#: CSV/plot rows per second (the rig runs at 50 Hz; every fifth cycle is recorded).
+ROW_HZ = 10
+#: m/h -> cm/min.
+CM_MIN_PER_M_H = 100.0 / 60.0
+
+
+class Phase(Enum):
+    """Steps of the rig's autonomous program (value = CSV code)."""
+
+    TAG = 0
+    RAMP_RPM = 1
+    RAMP_WOB = 2
+    SETTLE = 3
+    OPTIMIZE = 4
+
+
+@dataclass(frozen=True)
+class ProgramSettings:
+    """Rates and holds of the autonomous sequence."""
+
+    tag_speed_m_s: float = 0.005
+    tag_wob_kg: float = 2.0
+    rpm: float = 200.0
+    rpm_ramp_rpm_s: float = 40.0
+    wob_ramp_kg_s: float = 1.5
+    settle_s: float = 5.0
+    #: Pilot hole below the rock top, m (the thesis drilled 4-5 cm), and the bit's start above its floor, m.
+    pilot_depth_m: float = 0.05
+    start_above_m: float = 0.01
+    #: Kalman filter tuning: process (acceleration) and measurement (encoder) noise std devs.
+    kf_sigma_p_m_s2: float = 2e-6
+    kf_sigma_m_m: float = 5e-6
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One of the four lab experiments."""
+
+    number: int
+    wob0_kg: float
+    duration_s: float
+    formation: str  # "A" or "AB"
+    torque_limit_nm: float | None = None
+
+
+EXPERIMENTS: dict[int, Experiment] = {
+    1: Experiment(1, 15.0, 600.0, "A"),
+    2: Experiment(2, 15.0, 650.0, "A", torque_limit_nm=4.5),
+    3: Experiment(3, 35.0, 450.0, "A"),
+    4: Experiment(4, 28.0, 800.0, "AB"),
+}
+
+
+@dataclass
+class Article2Run:
+    experiment: Experiment
+    trace: Trace
+    seed: int
+    adapt_start_s: float = math.nan
+    first_gate_s: float = math.nan
+    reactive_activations: int = 0
+    layer_shift_s: float = math.nan
+    stalled: bool = False
+
+
+def experiment(number: int) -> Experiment:
+    try:
+        return EXPERIMENTS[number]
+    except KeyError as e:
+        raise ConfigError(f"Article 2 has experiments 1..4, but got --experiment {number}") from e
+
+
+@dataclass(frozen=True, slots=True)
+class AnchoredPhaseOneRock(LabBitRock):
+    """A :class:`LabBitRock` whose phase I line passes through ``(anchor_wob_kg, anchor_cm_min)``, not the origin.
+
+    Needed for Experiment 4: the text's concrete B drills ~2 cm/min at 28 kg yet rewards more
+    WOB with J = ROP - 0.1*WOB; a phase I through the origin has slope 2/28 < mu there, so any
+    gradient seeker would (correctly) back off. models.md §2 lists this inconsistency.
+    """
+
+    anchor_wob_kg: float = 28.0
+    anchor_cm_min: float = 2.0
+
+    def rop_ref_cm_min(self, wob_kg: float) -> float:
+        if wob_kg <= 0.0:
+            return 0.0
+        kink_rop = self.anchor_cm_min + self.phase1_cm_min_per_kg * (self.kink_wob_kg - self.anchor_wob_kg)
+        if wob_kg <= self.kink_wob_kg:
+            return max(0.0, self.anchor_cm_min + self.phase1_cm_min_per_kg * (wob_kg - self.anchor_wob_kg))
+        return kink_rop + self.phase2_cm_min_per_kg * (wob_kg - self.kink_wob_kg)
+
+
+#: Concrete B of Experiment 4: 2 cm/min at 28 kg, weakly responsive phase I (0.11 cm/min/kg, just above
+#: mu = 0.1) up to 33 kg, phase II 0.2 cm/min/kg (4.4 cm/min at 42 kg; the text: ~4). Torque as models.md's B.
+EXP4_CONCRETE_B = AnchoredPhaseOneRock(
+    name="B", ucs_mpa=35.0, phase1_cm_min_per_kg=0.11, kink_wob_kg=33.0, phase2_cm_min_per_kg=0.2,
+    torque_nm_per_kg=CONCRETE_B.torque_nm_per_kg, friction_nm=CONCRETE_B.friction_nm,
+)  # fmt: skip
+
+
+def _stack(name: str) -> FormationStack:
+    if name == "AB":  # 20 cm of A over 40 cm of B, founder layer on as in every experiment
+        return FormationStack("AB", (Layer(CONCRETE_A, 0.2, founder=True), Layer(EXP4_CONCRETE_B, 0.4, founder=True)))
+    return concrete_a()
+
+
+def make_seeker(exp: Experiment) -> WobSeeker:
+    """``WobSeeker.article2_lab`` with Experiment 2's torque limit where it applies."""
+    if exp.torque_limit_nm is None:
+        return WobSeeker.article2_lab(exp.wob0_kg)
+    return WobSeeker.article2_lab(exp.wob0_kg, torque_limit_nm=exp.torque_limit_nm)
+
+
+def run(
+    number: int, seed: int = 1, duration_s: float | None = None, settings: ProgramSettings | None = None
+) -> Article2Run:
+    """Run Experiment ``number`` (shortened to ``duration_s`` if given)."""
+    exp = experiment(number)
+    ps = settings or ProgramSettings()
+    duration = exp.duration_s if duration_s is None else float(duration_s)
+    rig_cfg = LabRigConfig(pilot_depth_m=ps.pilot_depth_m, formation=_stack(exp.formation))
+    rig_cfg = replace(rig_cfg, initial_block_pos_m=rig_cfg.rock_top_m + ps.pilot_depth_m - ps.start_above_m)
+    cfg = OfflineLabConfig(rig=rig_cfg)
+    rig = OfflineLabRig(cfg, np.random.default_rng(seed))
+    dt = cfg.dt_s
+    seeker = make_seeker(exp)
+    kf = RopKalmanFilter(ps.kf_sigma_p_m_s2, ps.kf_sigma_m_m)
+    t_filt = MovingAverage(max(1, int(round(seeker.config.reactive_avg_s / dt))))
+    rig.tare()
+    t0 = rig.t_s
+    out = Article2Run(exp, Trace(COLUMNS), seed)
+    phase, phase_t0 = Phase.TAG, 0.0
+    rpm_cmd = wob_cmd = 0.0
+    wob_0, wob_sp = exp.wob0_kg, 0.0
+    every = int(round(1.0 / (ROW_HZ * dt)))
+    n_steps = int(round(duration / dt))
+    last_layer = ""
+    reactive_before = False
+    rig.command_velocity(ps.tag_speed_m_s)
+    for k in range(n_steps):
+        s: LabSample = rig.step()
+        t = s.t_s - t0
+        rop_m_h = kf.update(-s.block_pos_m, dt)  # the filter's h decreases while drilling
+        tf = t_filt.push(s.torque_nm)
+        if s.layer and last_layer and s.layer != last_layer and math.isnan(out.layer_shift_s):
+            out.layer_shift_s = t
+        last_layer = s.layer or last_layer
+        if phase is Phase.TAG and s.wob_kg >= ps.tag_wob_kg:
+            phase, phase_t0, wob_cmd = Phase.RAMP_RPM, t, ps.tag_wob_kg
+        elif phase is Phase.RAMP_RPM and rpm_cmd >= ps.rpm and s.rpm >= ps.rpm - 5.0:
+            phase, phase_t0 = Phase.RAMP_WOB, t
+        elif phase is Phase.RAMP_WOB and wob_cmd >= exp.wob0_kg:
+            phase, phase_t0 = Phase.SETTLE, t
+        elif phase is Phase.SETTLE and t - phase_t0 >= ps.settle_s:
+            phase, phase_t0 = Phase.OPTIMIZE, t
+        if phase is Phase.RAMP_RPM:
+            rpm_cmd = min(ps.rpm, rpm_cmd + ps.rpm_ramp_rpm_s * dt)
+        elif phase is Phase.RAMP_WOB:
+            wob_cmd = min(exp.wob0_kg, wob_cmd + ps.wob_ramp_kg_s * dt)
+        elif phase is Phase.OPTIMIZE:
+            sp = seeker.step(Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=rop_m_h), dt)
+            wob_cmd, wob_0 = sp.wob, sp.wob0
+            st = seeker.state
+            if st.adapting and math.isnan(out.adapt_start_s):
+                out.adapt_start_s = t
+            if st.predictive_active and math.isnan(out.first_gate_s):
+                out.first_gate_s = t
+            if st.reactive_active and not reactive_before:
+                out.reactive_activations += 1
+            reactive_before = st.reactive_active
+        if phase is not Phase.TAG:
+            rig.command_wob(wob_cmd)
+        rig.set_rpm(rpm_cmd)
+        wob_sp = wob_cmd
+        if k % every == 0:
+            st = seeker.state
+            j = st.objective if phase is Phase.OPTIMIZE else math.nan
+            layer_code = {"A": 0.0, "B": 1.0}.get(s.layer, -1.0)
+            out.trace.append((
+                t, s.wob_kg, wob_0, wob_sp, s.rpm, rop_m_h * CM_MIN_PER_M_H, s.torque_nm,
+                tf, s.wob_true_kg, s.rop_true_cm_min, j, st.g_wob, st.g_torque, s.hole_depth_m, layer_code,
+                float(phase.value),
+            ))  # fmt: skip
+        if s.target_depth or s.stall:  # the program stops: bit through the block, or top drive stalled
+            out.stalled = s.stall
+            break
+    return out
+
+
+def lab_j_optimum_kg(rock: LabBitRock = CONCRETE_A, mu: float = 0.1, rpm: float = 200.0, founder: bool = True) -> float:
+    """Brute-force WOB maximising ``J = ROP_sim - mu*WOB`` (cm/min) on a 0.01 kg grid, 0-50 kg."""
+    best_w, best_j = 0.0, -math.inf
+    for k in range(5001):
+        w = k * 0.01
+        rop = rock.rop_cm_min(w, rpm)
+        j = (founder_rop(rop) if founder else rop) - mu * w
+        if j > best_j:
+            best_w, best_j = w, j
+    return best_w
+
+
+def figures(r: Article2Run) -> list[Figure]:
+    tr, n = r.trace, r.experiment.number
+    end = float(tr.column("time")[-1]) if len(tr) else 0.0
+    start = r.adapt_start_s - 40.0
+    f = [Figure("adaptation starts", "about 65" if n == 2 else ("about 75" if n == 3 else "-"), r.adapt_start_s, "s")]
+    if n in (1, 2):
+        rop_first = mean_between(tr, "ROP", start, r.adapt_start_s)
+        f.append(Figure("ROP during first excitation", "about 3", rop_first, "cm/min"))
+    if n == 1:
+        f += [
+            Figure("WOB_0 at end", "28 (text)", value_at(tr, "WOB_0", end), "kg"),
+            Figure("plant J-optimum (brute force)", "28; models.md 32-33", lab_j_optimum_kg(), "kg"),
+            Figure("mean ROP last 100 s", "about 7-8", mean_between(tr, "ROP", end - 100, end + 1), "cm/min"),
+        ]
+    elif n == 2:
+        f += [
+            Figure("predictive gate stops WOB_0", "160", r.first_gate_s, "s"),
+            Figure("WOB_0 when stopped", "24.2", value_at(tr, "WOB_0", r.first_gate_s), "kg"),
+            Figure("WOB_0 at end", "22.9", value_at(tr, "WOB_0", end), "kg"),
+            Figure("max 1 s torque after gate", "< 4.5 (spikes)", _max_after(tr, "T_filt", r.first_gate_s), "N·m"),
+            Figure("reactive activations", "a few (350 s, 405 s)", float(r.reactive_activations)),
+            Figure("mean ROP last 100 s", "about 5", mean_between(tr, "ROP", end - 100, end + 1), "cm/min"),
+        ]
+    elif n == 3:
+        f += [
+            Figure("WOB_0 at end", "30 (from 35)", value_at(tr, "WOB_0", end), "kg"),
+            Figure("largest WOB_0 rise over 10 s", "0 (monotonic)", _largest_rise(tr, "WOB_0", 10.0), "kg"),
+        ]
+    elif n == 4:
+        shift = r.layer_shift_s
+        f += [
+            Figure("shift to concrete B", "about 110", r.layer_shift_s, "s"),
+            Figure("ROP before the shift", "about 7.5", mean_between(tr, "ROP", shift - 30, shift), "cm/min"),
+            Figure("ROP after the shift", "about 2", mean_between(tr, "ROP", shift + 10, shift + 60), "cm/min"),
+            Figure("WOB_0 at end", "about 42", value_at(tr, "WOB_0", end), "kg"),
+            Figure("mean ROP last 60 s", "about 4", mean_between(tr, "ROP", end - 60, end + 1), "cm/min"),
+            Figure("B J-optimum (brute force, 0-50 kg)", "> 42", lab_j_optimum_kg(EXP4_CONCRETE_B), "kg"),
+        ]
+    return f
+
+
+def _max_after(tr: Trace, name: str, t0: float) -> float:
+    t = tr.column("time")
+    sel = t >= t0
+    return float(tr.column(name)[sel].max()) if sel.any() else math.nan
+
+
+def _largest_rise(tr: Trace, name: str, span_s: float) -> float:
+    t, v = tr.column("time"), tr.column(name)
+    sel = tr.column("phase") == Phase.OPTIMIZE.value
+    t, v = t[sel], v[sel]
+    if len(t) < 2:
+        return math.nan
+    step = max(1, int(round(span_s * ROW_HZ)))
+    return float(max(0.0, (v[step:] - v[:-step]).max())) if len(v) > step else 0.0
+
+
+def report(r: Article2Run) -> str:
+    seconds = len(r.trace) / ROW_HZ
+    title = f"Article 2, Experiment {r.experiment.number} (lab rig, 50 Hz, seed {r.seed}, {seconds:.0f} s)"
+    text = format_figures(title, figures(r))
+    return text + ("\n  the top drive STALLED: run stopped" if r.stalled else "")
+
+
+TRACKS = (
+    Track("WOB [kg]", ("WOB", "WOB_0", "WOB_SP"), styles=("-", "-", ":")),
+    Track("ROP [cm/min]", ("ROP", "ROP_true")),
+    Track("T [N·m]", ("T", "T_filt")),
+    Track("J [cm/min]", ("J",)),
+    Track("dJ/dWOB", ("dJdWOB",), hlines=(0.0,)),
+    Track("dT/dWOB", ("dTdWOB",)),
+)
+
+
+def write(r: Article2Run, out_dir: Path, plot: bool = True) -> list[Path]:
+    n = r.experiment.number
+    paths = [r.trace.write_csv(out_dir / f"experiment{n}.csv")]
+    if plot:
+        tracks = list(TRACKS)
+        if r.experiment.torque_limit_nm is not None:
+            tracks[2] = Track("T [N·m]", ("T", "T_filt"), hlines=(r.experiment.torque_limit_nm,))
+        paths.append(plot_tracks(r.trace, tracks, out_dir / f"experiment{n}.png", f"Article 2 Experiment {n}"))
+    return paths
