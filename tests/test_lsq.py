@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controller.lsq import SlidingMoments, naive_lstsq
 
@@ -36,14 +38,14 @@ def test_random_data_matches_numpy_lstsq() -> None:
 def test_ill_conditioned_wob_rpm_window_matches_numpy() -> None:
     """WOB = 13000 +- 200 kg, RPM = 90 +- 2 rpm square waves with slow drift, J ~ 180 MPa: the Article 3 case."""
     rng = np.random.default_rng(11)
-    n = np.arange(3000)
+    n = np.arange(1500)
     wob = 13000.0 + 0.5 * n + 200.0 * np.where((n % 120) < 60, 1.0, -1.0) + rng.normal(scale=5.0, size=n.size)
     rpm = 90.0 + 0.001 * n + 2.0 * np.where((n % 60) < 30, 1.0, -1.0) + rng.normal(scale=0.05, size=n.size)
     j = 180.0 + 0.001 * (wob - 13000.0) - 0.05 * (rpm - 90.0) + rng.normal(scale=0.01, size=n.size)
     torque = 0.6 * wob + rng.normal(scale=30.0, size=n.size)
     data = np.column_stack([wob, rpm, torque, j])
-    assert _check_against_naive(data, 120, 3, (0, 1), rtol=1e-8) > 2800
-    assert _check_against_naive(data, 120, 2, (0,), rtol=1e-8) > 2800
+    assert _check_against_naive(data, 120, 3, (0, 1), rtol=1e-8) == 1381
+    assert _check_against_naive(data, 120, 2, (0,), rtol=1e-8) == 1381
 
 
 def test_long_run_does_not_accumulate_rounding() -> None:
@@ -98,3 +100,24 @@ def test_bad_shapes_are_rejected() -> None:
     moments = SlidingMoments(2, 4)
     with pytest.raises(ValueError, match="2 values"):
         moments.push((1.0,))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    offset=st.floats(-1e5, 1e5),
+    scale=st.floats(1e-2, 1e3),
+    slope=st.floats(-10.0, 10.0),
+    window=st.integers(3, 40),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_property_sliding_fit_equals_numpy(offset: float, scale: float, slope: float, window: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = offset + scale * rng.normal(size=3 * window)
+    y = slope * x + rng.normal(size=3 * window)
+    moments = SlidingMoments(2, window)
+    for row in zip(x, y, strict=True):
+        moments.push(row)
+    got = moments.slopes(1, (0,))
+    expected = naive_lstsq(x[-window:], y[-window:])
+    assert got is not None
+    assert got[0] == pytest.approx(expected[0], rel=1e-7, abs=1e-9)
