@@ -8,7 +8,9 @@ reaches every client and the node.
 Rough edges of python-can-remote (``../shared/models.md`` §3): it binds 0.0.0.0 unless told
 otherwise (we bind 127.0.0.1 by default), clients never reconnect, and a dead server makes
 their next send vanish silently. Stopping the server closes the listening socket; connected
-client threads are daemons and end with the process.
+client threads are daemons and end with the process. Upstream, a client that vanishes
+mid-send kills the server's sender thread with a traceback and leaves that client's virtual bus
+open (its queue then grows with every frame); :class:`_ClientHandler` closes it instead.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import threading
 import uuid
 from dataclasses import dataclass, field
 
-from can_remote.server import RemoteServer
+from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
 from gateway.errors import ConfigError
 
@@ -26,6 +29,42 @@ logger = logging.getLogger(__name__)
 
 #: Default bind address: loopback only.
 DEFAULT_HOST = "127.0.0.1"
+
+
+class _ServerProtocol(RemoteServerProtocol):
+    """python-can-remote's per-client protocol, closing its bus when the client's link dies."""
+
+    def _send_to_client(self) -> None:
+        try:
+            super()._send_to_client()
+        except (OSError, WebsocketClosed) as e:
+            logger.info("python-can-remote client gone: %s: %s", type(e).__name__, e)
+            self.running = False
+        finally:
+            self.bus.shutdown()  # idempotent; unregisters the client's virtual bus
+
+
+class _ClientHandler(ClientRequestHandler):
+    """``ClientRequestHandler.start_websocket`` with :class:`_ServerProtocol`."""
+
+    def start_websocket(self) -> None:
+        logger.info("python-can-remote connection from %s", self.address_string())
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+        offered = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", "can.json.v1").split(",")]
+        protocol_name = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", protocol_name)
+        self.end_headers()
+        protocol = _ServerProtocol(self.server.config, WebSocket(None, protocol_name, sock=self.request))
+        self.server.clients.append(protocol)
+        try:
+            protocol.run()
+        finally:
+            self.server.clients.remove(protocol)
+            protocol.bus.shutdown()
+        logger.info("python-can-remote connection from %s closed", self.address_string())
 
 
 @dataclass
@@ -79,6 +118,7 @@ def start_can_server(host: str = DEFAULT_HOST, port: int = 0, channel: str | Non
         server = RemoteServer(host, port, channel=channel, interface="virtual")
     except OSError as e:
         raise ConfigError(f"Cannot start the CAN server on {host}:{port}: {e}") from e
+    server.RequestHandlerClass = _ClientHandler
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1},
                               name=f"can-remote-{server.server_port}", daemon=True)
     thread.start()
