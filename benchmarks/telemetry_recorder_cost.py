@@ -20,7 +20,6 @@ import argparse
 import os
 import socket
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -99,12 +98,11 @@ def zenoh_end_to_end(count: int, path: Path) -> tuple[float, int, int]:
             payloads = [Measurement(t=i * 0.02, seq=i, wob_kg=25.0, hookload_kg=125.0, block_pos_m=0.5,
                                     hoist_vel_m_s=0.0, rpm=200.0, torque_nm=3.6, flow_lpm=10.0,
                                     on_bottom=True).to_payload() for i in range(count)]
-            done = threading.Event()
             t0 = time.perf_counter()
             for p in payloads:
                 pub.put(p)
             deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not done.is_set():
+            while time.monotonic() < deadline:
                 stats = rec.stats.keys.get("rig/sim0/meas")
                 if stats is not None and stats.samples >= count:
                     break
