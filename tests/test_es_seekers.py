@@ -31,14 +31,27 @@ def lab_rop_cm_min(wob_kg: float) -> float:
     return max(rop, 0.0)
 
 
-def run_lab(seeker: WobSeeker, seconds: float, *, dt: float = 0.02, seed: int = 1, ramp_s: float = 5.0) -> list[float]:
-    """50 Hz lab loop: first-order WOB actuator (0.3 s), noisy WOB/torque/ROP; returns the torque trace."""
+def run_lab(
+    seeker: WobSeeker,
+    seconds: float,
+    *,
+    dt: float = 0.02,
+    seed: int = 1,
+    ramp_s: float = 5.0,
+    torque_jump: tuple[float, float] | None = None,
+) -> list[float]:
+    """50 Hz lab loop: first-order WOB actuator (0.3 s), noisy WOB/torque/ROP; returns the true torque trace.
+
+    ``torque_jump=(t_s, nm_per_kg)`` changes the torque-per-kg from 7.2/50 at ``t_s`` (a harder,
+    stickier layer).
+    """
     rng = np.random.default_rng(seed)
     wob = sp = seeker.wob0
     torques = []
     for k in range(int(round(seconds / dt))):
         wob += (sp - wob) * dt / 0.3
-        torque = 7.2 / 50.0 * wob
+        per_kg = torque_jump[1] if torque_jump is not None and k * dt >= torque_jump[0] else 7.2 / 50.0
+        torque = per_kg * wob
         torques.append(torque)
         sample = Sample(
             wob=wob + rng.normal(0.0, 0.5),
@@ -175,6 +188,18 @@ def test_lab_torque_limit_stops_adaptation_below_the_limit() -> None:
     assert np.mean(torques[-5000:]) < 4.5
 
 
+def test_lab_reactive_constraint_cuts_wob_after_a_torque_jump_and_resets() -> None:
+    seeker = WobSeeker.article2_lab(wob0=20.0, torque_limit_nm=4.5)
+    before: list[float] = []
+    run_lab(seeker, 200.0)
+    before.append(seeker.wob0)
+    torques = run_lab(seeker, 200.0, ramp_s=0.0, torque_jump=(0.0, 0.25))
+    # 0.25 N*m/kg: the limit is met at 18 kg, so the reactive loop must have pulled WOB_0 below it
+    assert seeker.wob0 < min(before[0], 18.0)
+    assert seeker.state.psi_nm == 0.0 and not seeker.state.reactive_active
+    assert np.mean(torques[-2000:]) < 4.5 * 1.05
+
+
 def test_article1_preset_reaches_the_optimum_on_a_concave_plant() -> None:
     """Article 1: 2000 kg (23 m/h) to the optimum 4700 kg (43 m/h) where dROP/dWOB = mu = 0.005."""
     b = 13.0 / 14.8e6
@@ -233,3 +258,33 @@ def test_rop_limit_keeps_rop_near_threshold() -> None:
             wob_sp, rpm_sp = sp.wob, sp.rpm
     assert np.mean(rops[-500:]) == pytest.approx(20.0, abs=2.0)
     assert seeker.wob0 < 12000.0
+
+
+def test_wob_rpm_tracks_formation_changes_sim5() -> None:
+    """Sim 5: A, then B from 5 m, A again from 23 m; the optimum moves 12,900/89.5 -> 12,000/109 -> back."""
+    seeker = WobRpmSeeker.article3(wob0=13000.0, rpm0=90.0)
+    wob = rpm = depth_m = 0.0
+    wob_sp, rpm_sp = 13000.0, 90.0
+    rock = ref.ROCK_A
+    at_b_end = None
+    for i in range(1, 5001):
+        if rock is ref.ROCK_A and at_b_end is None and depth_m > 5.0:
+            rock = ref.ROCK_B
+        elif rock is ref.ROCK_B and depth_m > 23.0:
+            rock = ref.ROCK_A
+            at_b_end = (seeker.wob0, seeker.rpm0)
+        wob += (wob_sp - wob) / 4
+        rpm += (rpm_sp - rpm) / 3
+        rop, torque = ref.plant(wob, rpm, rock)
+        depth_m += rop / 3600.0
+        sample = Sample(wob=wob, rpm=rpm, torque=torque, rop=rop)
+        if i <= 60:
+            seeker.observe(sample, 1.0)
+        else:
+            sp = seeker.step(sample, 1.0)
+            wob_sp, rpm_sp = sp.wob, sp.rpm
+    assert at_b_end is not None
+    assert at_b_end[0] == pytest.approx(12000.0, abs=300.0)
+    assert at_b_end[1] == pytest.approx(109.0, abs=3.0)
+    assert seeker.wob0 == pytest.approx(13000.0, abs=300.0)
+    assert seeker.rpm0 == pytest.approx(90.0, abs=2.0)
