@@ -126,7 +126,9 @@ class Router:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m gateway.router", description=__doc__.splitlines()[0])
     add_zenoh_arguments(parser)
-    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                        help="rigbus log level; zenoh's own (Rust) log follows RUST_LOG, e.g. "
+                             "RUST_LOG=zenoh::net::routing::interceptor=debug")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
@@ -134,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # Zenoh's Rust log goes to stderr (the journal under systemd); warnings by default.
+    zenoh.try_init_log_from_env()
     if args.mode not in (None, "router"):
         sys.stderr.write(f"error: the router runs in mode router, not {args.mode}\n")
         return 2
