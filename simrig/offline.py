@@ -25,7 +25,7 @@ import numpy as np
 
 from gateway.errors import ConfigError
 from simrig.bitrock import M_S_TO_CM_MIN
-from simrig.plant import LabRig, LabRigConfig
+from simrig.plant import LabRig, LabRigConfig, LabRigState
 
 
 class HoistMode(Enum):
@@ -130,6 +130,7 @@ class OfflineLabRig:
         self._wob_sp_kg = 0.0
         self._wob_filt_kg: float | None = None
         self.last: LabSample | None = None
+        self._snapshot: LabRigState | None = None
         for enable in (self.plant.enable_hoist, self.plant.enable_topdrive, self.plant.enable_pump):
             enable(True)
 
@@ -160,6 +161,7 @@ class OfflineLabRig:
             self.plant.step(self.config.dt_s)
             total += self.plant.state.hookload_kg
         self.tare_kg = total / self.config.tare_samples
+        self._snapshot = None
         self._wob_filt_kg = None
         return self.tare_kg
 
@@ -167,7 +169,8 @@ class OfflineLabRig:
         """One control cycle: measure, filter, autodrill, advance the plant by ``dt_s``."""
         cfg = self.config
         dt = cfg.dt_s
-        before = self.plant.state
+        # The snapshot taken after the previous cycle is this cycle's measurement (same noise draw).
+        before = self._snapshot if self._snapshot is not None else self.plant.state
         wob_raw = before.hookload_kg - self.tare_kg
         if self._wob_filt_kg is None:
             self._wob_filt_kg = wob_raw
@@ -178,7 +181,7 @@ class OfflineLabRig:
         self.plant.set_hoist_velocity(self._velocity_m_s)
         self.plant.set_flow(cfg.flow_lpm)
         self.plant.step(dt)
-        s = self.plant.state
+        s = self._snapshot = self.plant.state
         self.last = LabSample(
             t_s=s.t_s,
             wob_kg=self._wob_filt_kg,
