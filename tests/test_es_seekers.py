@@ -216,6 +216,26 @@ def test_article1_preset_reaches_the_optimum_on_a_concave_plant() -> None:
     assert seeker.wob0 == pytest.approx(4700.0, abs=150.0)
 
 
+def test_openlab_preset_reaches_the_optimum_at_0_1_s() -> None:
+    """Article 2 OpenLab tuning (dt = 0.1 s, 1800-sample window); founder at 12 t: 30 m/h at 7 t, 64.5 m/h at 12 t."""
+
+    def rop_m_h(w: float) -> float:
+        return 30.0 + 34.5 / 5000.0 * (w - 7000.0) if w < 12000.0 else 64.5 + 0.001 * (w - 12000.0)
+
+    seeker = WobSeeker.article2_openlab(wob0=7000.0)
+    assert seeker.window_samples == 1800
+    wob = sp = 7000.0
+    for k in range(30000):
+        wob += (sp - wob) * 0.1 / 5.0
+        sample = Sample(wob=wob, rpm=100.0, torque=0.5 * wob, rop=rop_m_h(wob))
+        if k < 600:
+            seeker.observe(sample, 0.1)
+        else:
+            sp = seeker.step(sample, 0.1).wob
+    # Article 2 Sim 1 ends at ~11,800 kg: the +-A regression straddles the kink
+    assert seeker.wob0 == pytest.approx(11800.0, abs=300.0)
+
+
 def test_wob_rpm_product_default_converges_like_article3_sim1() -> None:
     seeker = WobRpmSeeker.article3(wob0=8000.0, rpm0=60.0)
     run_extended(seeker, 4000)
