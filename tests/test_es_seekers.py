@@ -232,8 +232,8 @@ def test_openlab_preset_reaches_the_optimum_at_0_1_s() -> None:
             seeker.observe(sample, 0.1)
         else:
             sp = seeker.step(sample, 0.1).wob
-    # Article 2 Sim 1 ends at ~11,800 kg: the +-A regression straddles the kink
-    assert seeker.wob0 == pytest.approx(11800.0, abs=300.0)
+    # Article 2 Sim 1 ends at ~11,800 kg; on this noise-free kink it settles within A/2 of 12 t
+    assert seeker.wob0 == pytest.approx(12000.0, abs=250.0)
 
 
 def test_wob_rpm_product_default_converges_like_article3_sim1() -> None:
