@@ -585,10 +585,16 @@ def drive_hoist(session: zenoh.Session, rig: LiveRig, seq0: int) -> int:
     return seq
 
 
-def test_e2e_telemetry_identity_cannot_move_the_hoist_controller_can(live_rig: LiveRig) -> None:
+@pytest.mark.timeout(120)
+def test_e2e_only_the_controller_identity_moves_the_hoist(live_rig: LiveRig, rogue_secrets: Path) -> None:
     watch = live_rig.watch
     handled0, pos0 = watch.handled(), watch.block_pos_m()
     seq = int(time.time() * 1000)  # above anything the gateway accepted before
+    # Unauthenticated sessions never get as far as sending.
+    for conf in _unauthenticated_configs(live_rig.rig, rogue_secrets).values():
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(conf).close()  # reached only if it opened: then "DID NOT RAISE"
+    # The telemetry identity is let in, and sends what a controller would.
     with zenoh.open(live_rig.rig.config("telemetry")) as tel:
         seq = drive_hoist(tel, live_rig, seq)
     # Two state/gateway periods later, the gateway has still seen nothing and the hoist stood still.
