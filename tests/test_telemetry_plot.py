@@ -28,9 +28,12 @@ def write_run(path: Path, n: int, controller: bool, seed: int = 1) -> Path:
                             flow_lpm=10.0, on_bottom=True)
             w.write(Record("rig/sim0/meas", RecordKind.PUT, t, m.to_payload()))
             if controller and i % 5 == 0:
-                state = {"t": t, "seq": i // 5, "phase": "es", "wob0": wob0, "rpm0": 200.0, "rop_m_h": 3.6,
-                         "mse_mpa": 50.0 - t, "objective": 3.6 - 0.1 * wob, "gradients": {"wob": 0.05, "rpm": 0.0},
-                         "torque_limit_nm": 4.5, "torque_limited": t > 2.0}
+                # The flat map controller.loop publishes (None where undefined).
+                state = {"t": t, "seq": i // 5, "phase": "es", "reason": "", "wob0_kg": wob0, "rpm0": 200.0,
+                         "wob_sp_kg": wob, "rpm_sp": 200.0, "rop_m_h": 3.6, "mse_mpa": 50.0 - t,
+                         "objective": 3.6 - 0.1 * wob, "grad_wob": 0.05, "grad_rpm": None,
+                         "grad_torque_wob": 0.15, "torque_avg_nm": 0.15 * wob0, "adapting": t > 1.0,
+                         "predictive_active": t > 2.0, "reactive_active": False, "torque_limit_nm": 4.5}
                 w.write(Record("rig/sim0/state/controller", RecordKind.PUT, t, pack(state)))
     return path
 

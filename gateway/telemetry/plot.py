@@ -1,9 +1,10 @@
 """Plot a recording to PNG in the style of the thesis' Article 2 Figs. 6-9 (stacked tracks vs rig time).
 
-Tracks, top to bottom: WOB (raw grey, filtered, controller ``WOB0``), ROP (derived from the block
-position in grey, the controller's ``rop_m_h`` in blue), objective, gradient(s) (``grad_*``),
-torque (with ``torque_limit_nm`` if the controller publishes it; boolean controller flags such
-as constraint activity shaded), and RPM with ``RPM0`` when the controller publishes it. Missing
+Tracks, top to bottom: WOB (raw grey, filtered, controller ``wob_sp_kg`` and ``WOB0``), ROP
+(derived from the block position in grey, the controller's ``rop_m_h`` in blue), objective (MSE
+on a twin axis), gradient(s) (``grad_*``; torque gradients on a twin axis), torque (raw,
+``torque_filt_nm``, the controller's ``torque_avg_nm``, ``torque_limit_nm`` if published; boolean
+controller flags shaded, ``*_active`` ones first), and RPM with ``RPM0``. Missing
 fields leave a track empty with a "no data" note, never an error. matplotlib runs headless (Agg).
 """
 
@@ -61,8 +62,10 @@ class Series:
         return None if np.all(np.isnan(arr)) else arr
 
     def flags(self) -> list[str]:
-        return [n for n, col in self.cols.items() if any(isinstance(v, bool) for v in col)
-                and all(v is None or isinstance(v, bool) for v in col)]
+        """Boolean columns, constraint-like ones (``*_active``, ``*limit*``) first."""
+        names = [n for n, col in self.cols.items() if any(isinstance(v, bool) for v in col)
+                 and all(v is None or isinstance(v, bool) for v in col)]
+        return sorted(names, key=lambda n: not (n.endswith("_active") or "limit" in n))
 
 
 def load_series(path: str | os.PathLike[str]) -> tuple[Series, Series]:
@@ -119,6 +122,7 @@ def plot_recording(path: str | os.PathLike[str], png_path: str | os.PathLike[str
         ax = axes[0]
         drawn = _line(ax, mt, meas.numeric("wob_kg"), "WOB (raw)", color="0.7", lw=0.5)
         drawn |= _line(ax, mt, meas.numeric("wob_filt_kg"), "WOB (filtered)", color="tab:blue", lw=1)
+        drawn |= _line(ax, ct, ctl.numeric("wob_sp_kg"), "WOB setpoint", color="tab:olive", lw=0.7, ls="--")
         drawn |= _line(ax, ct, ctl.numeric("wob0_kg"), "WOB0", color="tab:red", lw=1.5)
         _plot_or_note(ax, drawn, "WOB [kg]")
 
@@ -141,14 +145,25 @@ def plot_recording(path: str | os.PathLike[str], png_path: str | os.PathLike[str
 
         ax = axes[3]
         drawn = False
-        for name in sorted(c for c in ctl.cols if c.startswith("grad_")):
-            drawn |= _line(ax, ct, ctl.numeric(name), name[len("grad_"):], lw=1)
+        grads = sorted(c for c in ctl.cols if c.startswith("grad_"))
+        for i, name in enumerate(g for g in grads if "torque" not in g):
+            drawn |= _line(ax, ct, ctl.numeric(name), name[len("grad_"):], color=f"C{i}", lw=1)
+        torque_grads = [g for g in grads if "torque" in g and ctl.numeric(g) is not None]
+        if torque_grads:
+            # The torque gradient (N·m/kg, Fig. 7) has its own scale.
+            twin = ax.twinx()
+            for name in torque_grads:
+                twin.plot(ct, ctl.numeric(name), color="tab:brown", lw=0.8, alpha=0.8)
+            twin.set_ylabel(", ".join(g[len("grad_"):] for g in torque_grads), color="tab:brown")
+            drawn = True
         if drawn:
             ax.axhline(0.0, color="k", lw=0.5)
         _plot_or_note(ax, drawn, "gradient")
 
         ax = axes[4]
         drawn = _line(ax, mt, meas.numeric("torque_nm"), "torque", color="tab:orange", lw=0.6)
+        drawn |= _line(ax, mt, meas.numeric("torque_filt_nm"), "torque (filtered)", color="tab:brown", lw=1)
+        drawn |= _line(ax, ct, ctl.numeric("torque_avg_nm"), "torque avg (controller)", color="k", lw=1)
         limit = ctl.numeric("torque_limit_nm")
         drawn |= _line(ax, ct, limit, "torque limit", color="k", ls="--", lw=1)
         for i, name in enumerate(ctl.flags()[:MAX_FLAGS]):
