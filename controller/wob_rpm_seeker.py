@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
+from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
 from controller.lsq import SlidingMoments
 from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
@@ -74,6 +75,8 @@ class WobRpmSeekerConfig:
     kp_kg_per_nm: float = 0.05
     ki_kg_per_nm_s: float = 0.001
     reactive_reset: ReactiveReset = ReactiveReset.AFTER_RECOVERY
+    #: Torque averaging for the reactive constraint, s (Eq. 17 says: filter noisy torque); 0 = raw torque.
+    reactive_avg_s: float = 0.0
     freeze_rpm_on_reactive: bool = False
     limits: AprioriLimits = field(default_factory=AprioriLimits)
     reference: bool = False
@@ -141,6 +144,7 @@ class WobRpmSeeker:
         self._reactive = ReactivePI(
             c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset, reference_arithmetic=c.reference
         )
+        self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
         self._steps = 0
         self._tau_s = 0.0
         self._g_wob = self._g_rpm = self._g_t = 0.0
@@ -174,6 +178,7 @@ class WobRpmSeeker:
             self._reject(sample, "observe")
             return
         self._window.push((sample.wob, sample.rpm, sample.torque, j))
+        self._torque_avg.push(sample.torque)
         self._state = replace(self._state, objective=j, t_avg=self._window.mean(_T))
 
     def step(self, sample: Sample, dt: float) -> Setpoint:
@@ -209,7 +214,8 @@ class WobRpmSeeker:
         predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=adapt_wob < 0.0)
         if predictive:
             adapt_wob = 0.0
-        lam = self._reactive.update(sample.torque, dt)
+        t_filt = self._torque_avg.push(sample.torque)
+        lam = self._reactive.update(t_filt, dt)
         if self._reactive.active:
             adapt_wob = 0.0
             if c.freeze_rpm_on_reactive:

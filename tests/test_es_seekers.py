@@ -308,3 +308,14 @@ def test_wob_rpm_tracks_formation_changes_sim5() -> None:
     assert at_b_end[1] == pytest.approx(109.0, abs=3.0)
     assert seeker.wob0 == pytest.approx(13000.0, abs=300.0)
     assert seeker.rpm0 == pytest.approx(90.0, abs=2.0)
+
+
+@pytest.mark.parametrize(("avg_s", "reacts"), [(0.0, True), (5.0, False)])
+def test_wob_rpm_reactive_torque_filter_ignores_a_single_spike(avg_s: float, reacts: bool) -> None:
+    seeker = WobRpmSeeker.article3(wob0=8000.0, rpm0=60.0, torque_limit_nm=10000.0, reactive_avg_s=avg_s)
+    calm = Sample(wob=8000.0, rpm=60.0, torque=9000.0, rop=12.0)
+    for _ in range(10):
+        seeker.step(calm, 1.0)
+    sp = seeker.step(Sample(wob=8000.0, rpm=60.0, torque=12000.0, rop=12.0), 1.0)
+    assert seeker.state.reactive_active is reacts
+    assert (sp.wob0 < 8000.0) is reacts
