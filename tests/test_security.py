@@ -39,12 +39,14 @@ BLOCK = zenoh.CongestionControl.BLOCK
 
 
 def load_renderer() -> ModuleType:
-    """deploy/zenoh/render_configs.py (a stdlib script, not a package module)."""
-    path = REPO / "deploy" / "zenoh" / "render_configs.py"
-    spec = importlib.util.spec_from_file_location("render_configs", path)
+    """deploy/zenoh/render_configs.py (a stdlib script, not a package module), loaded once."""
+    name = "rigbus_deploy_render_configs"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, REPO / "deploy" / "zenoh" / "render_configs.py")
     assert spec and spec.loader
     module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("render_configs", module)
+    sys.modules[name] = module  # dataclasses look their module up while the file executes
     spec.loader.exec_module(module)
     return module
 
