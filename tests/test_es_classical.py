@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from controller.classical import ClassicalEs, ClassicalEsConfig
 from gateway.errors import ConfigError
 
 
-def _run(es: ClassicalEs, j_of_u, steps: int, dt: float) -> float:  # noqa: ANN001 - test helper
+def _run(es: ClassicalEs, j_of_u: Callable[[float], float], steps: int, dt: float) -> float:
     u = es.config.u0
     for _ in range(steps):
         u = es.step(j_of_u(u), dt)

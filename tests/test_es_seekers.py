@@ -319,3 +319,26 @@ def test_wob_rpm_reactive_torque_filter_ignores_a_single_spike(avg_s: float, rea
     sp = seeker.step(Sample(wob=8000.0, rpm=60.0, torque=12000.0, rop=12.0), 1.0)
     assert seeker.state.reactive_active is reacts
     assert (sp.wob0 < 8000.0) is reacts
+
+
+def test_state_flags_report_rop_limit_and_predictive_gate() -> None:
+    seeker = WobRpmSeeker.article3(wob0=8000.0, rpm0=60.0, rop_limit_m_h=20.0, torque_limit_nm=5000.0)
+    seeker.step(Sample(wob=8000.0, rpm=60.0, torque=4000.0, rop=25.0), 1.0)
+    st = seeker.state
+    assert st.rop_limit_active and not st.reactive_active and st.steps == 1
+    # objective carries the Eq. 13 penalty: 25 m/h is 25 % over the limit
+    mse = WobRpmSeeker.article3(wob0=8000.0, rpm0=60.0).objective(Sample(wob=8000.0, rpm=60.0, torque=4000.0, rop=25.0))
+    assert st.objective == pytest.approx(mse * 1.025)
+    # T_avg = 4800 N*m and dT/dWOB = 0.55: projected 4800 + 200*0.55*2 = 5020 >= 5000 stops WOB increases,
+    # while the raw torque (max 4910 N*m) never trips the reactive loop
+    rng = np.random.default_rng(4)
+    for n in range(200):
+        wob = 8000.0 + 200.0 * (1 if n % 120 < 60 else -1)
+        rpm = 60.0 + 2.0 * (1 if n % 60 < 30 else -1)
+        torque = 0.55 * wob + 400.0 + rng.normal()
+        seeker.step(Sample(wob=wob, rpm=rpm, torque=torque, rop=0.0025 * wob), 1.0)
+    st = seeker.state
+    assert st.adapting and st.g_wob < 0.0  # MSE falls with WOB: the seeker wants more WOB
+    assert st.g_torque == pytest.approx(0.55, rel=0.05)
+    assert st.predictive_active and not st.reactive_active
+    assert st.adapt_wob == 0.0 and st.adapt_rpm != 0.0
