@@ -58,7 +58,11 @@ def run_reproduce(args: argparse.Namespace) -> int:
             raise ConfigError("reproduce article1 needs --sim N (1..4)")
         result1 = article1.run(args.sim, seed=args.seed, duration_s=args.duration)
         paths = article1.write(result1, args.out, plot=not args.no_plot)
-        text = article1.report(result1)
+        baseline = None
+        if article1.simulation(args.sim).torque_limit_nm is not None and args.duration is None:
+            # The thesis compares the constrained run's time for three stands with the unconstrained one.
+            baseline = article1.run(args.sim - 1, seed=args.seed)
+        text = article1.report(result1, baseline)
     print(text)
     for path in paths:
         print(f"wrote {path}")
