@@ -31,6 +31,7 @@ def test_view_shows_latest_fields_rates_and_gaps() -> None:
     view.on_liveliness("alive/gateway", True)
     frame = view.render(11.0)
     assert "rig sim0" in frame and "gateway: ALIVE" in frame and "controller: absent" in frame
+    assert frame.splitlines()[1] == "gateway drilling (none)   controller -"
     assert "wob_kg=26" in frame  # the latest sample
     assert "gaps 1 (2 missed)" in frame
     assert "counters.crc_errors=2" in frame and "reasons=[none]" in frame
@@ -46,6 +47,8 @@ def test_view_marks_stale_keys_and_gone_tokens() -> None:
     view.on_payload("meas", "A", meas_payload(0), now_s=0.0)
     view.on_liveliness("alive/controller", True)
     view.on_liveliness("alive/controller", False)
+    view.on_payload("state/controller", "B", pack({"t": 0.0, "seq": 0, "phase": "excite", "wob0_kg": 20.0}), 0.0)
+    assert "controller excite" in view.render(0.1).splitlines()[1]
     assert "STALE" not in view.render(0.5)
     frame = view.render(STALE_S + 1.0)
     assert "STALE" in frame and "controller: GONE" in frame

@@ -67,6 +67,9 @@ def test_records_every_sample_raw_and_counts_gaps_exactly(peers, tmp_path: Path,
                 state_seq += 1
         assert wait_for(lambda: rec.stats.keys.get(KEYS.meas) is not None
                         and rec.stats.keys[KEYS.meas].samples == len(sent))
+        # The file is readable while it is being written: every record so far is already there.
+        live = scan_recording(path)
+        assert live.records == rec.stats.records and live.dropped_bytes == 0 and not live.clean_end
         pub.undeclare()
         state.undeclare()
     stats = rec.stats

@@ -120,6 +120,21 @@ class MonitorView:
             arrivals.popleft()
         return len(arrivals) / self.RATE_WINDOW_S
 
+    def _summary(self) -> str:
+        """Gateway state and reasons, controller phase: the line an operator reads first."""
+        gw = self.views.get("state/gateway")
+        ctl = self.views.get("state/controller")
+        gw_text = "-"
+        if gw is not None and gw.obj:
+            reasons = gw.obj.get("reasons")
+            gw_text = f"{gw.obj.get('state', '?')}"
+            if isinstance(reasons, list) and reasons:
+                gw_text += " (" + ", ".join(str(r) for r in reasons) + ")"
+        ctl_text = "-"
+        if ctl is not None and ctl.obj:
+            ctl_text = str(ctl.obj.get("phase", ctl.obj.get("state", "?")))
+        return f"gateway {gw_text}   controller {ctl_text}"
+
     def render(self, now_s: float) -> str:
         """One text frame."""
         with self._lock:
@@ -127,7 +142,7 @@ class MonitorView:
             rig_t = _fmt(meas.obj.get("t")) if meas and meas.obj else "-"
             live = "  ".join(f"{name}: {'ALIVE' if a else ('GONE' if a is False else 'absent')}"
                              for name, a in self.alive.items())
-            lines = [f"rig {self.keys.rig_id}   rig time {rig_t} s   {live}"]
+            lines = [f"rig {self.keys.rig_id}   rig time {rig_t} s   {live}", self._summary()]
             order = [k for k in PRIORITY if k in self.views] + sorted(k for k in self.views if k not in PRIORITY)
             for suffix in order:
                 view = self.views[suffix]
