@@ -610,3 +610,18 @@ def test_e2e_only_the_controller_identity_moves_the_hoist(live_rig: LiveRig, rog
         seq = drive_hoist(ctl, live_rig, seq)
     assert watch.wait(lambda: watch.accepted_unlocked() > accepted0, 5.0), watch.state
     assert watch.block_pos_m() - pos1 > 0.25 * E2E_VELOCITY_M_S * E2E_SEND_S, (pos1, watch.meas)
+
+
+def test_e2e_only_the_controller_identity_can_tare(live_rig: LiveRig) -> None:
+    """Tare re-zeroes the load cell: an action, so the telemetry identity's query never arrives."""
+    keys = live_rig.rig.keys
+    with zenoh.open(live_rig.rig.config("telemetry")) as tel:
+        config: list[bytes] = []
+        deadline = time.monotonic() + DELIVERY_TIMEOUT_S
+        while not config and time.monotonic() < deadline:  # reading the configuration is fine
+            config = _query(tel, keys.config_gateway)
+        assert [telemetry(c)["rig_id"] for c in config] == [keys.rig_id]
+        assert _query(tel, keys.tare) == []  # the gateway's queryables are known by now
+    with zenoh.open(live_rig.rig.config("controller")) as ctl:
+        replies = _query(ctl, keys.tare)
+    assert len(replies) == 1 and "ok" in telemetry(replies[0])
