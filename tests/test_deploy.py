@@ -421,3 +421,21 @@ def test_router_notifies_ready_watchdog_and_stopping(tmp_path: Path) -> None:
                 proc.wait(5)
             if proc.stderr:
                 proc.stderr.close()
+
+
+@pytest.mark.parametrize("name", ["rigbus-router.service", "rigbus-gateway.service"])
+def test_unit_command_lines_match_the_clis(name: str) -> None:
+    """Every option the unit and its shipped EnvironmentFile pass exists in the program's --help."""
+    unit = _unit(name)
+    exec_start = unit["Service.ExecStart"][0].split()
+    assert exec_start[:2] == ["/opt/rigbus/venv/bin/python", "-m"]
+    argv = [a for a in exec_start[2:] if not a.startswith("$")]
+    program = [a for a in argv if not a.startswith("-") and not a.startswith("/")][:2]
+    if program[0] == "gateway.router":
+        program = program[:1]
+    env_text = (DEPLOY / "rig" / Path(unit["Service.EnvironmentFile"][0].lstrip("-")).name).read_text()
+    env_args = " ".join(re.findall(r'^RIGBUS_\w+_ARGS="([^"]*)"', env_text, re.M)).split()
+    done = run([sys.executable, "-m", *program, "--help"], cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    for option in [a for a in [*argv, *env_args] if a.startswith("-") and a != "-m"]:
+        assert re.search(rf"(^|[\s,\[]){re.escape(option)}\b", done.stdout), f"{option} not in {program} --help"
