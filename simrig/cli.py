@@ -106,6 +106,15 @@ def make_rig(formation: str, founder: bool | None, seed: int) -> LabRig:
     return LabRig(LabRigConfig(formation=stack), rng=seed)
 
 
+def close_bus(bus: can.BusABC) -> None:
+    """Shut ``bus`` down; a link that is already dead (python-can-remote) is only logged."""
+    try:
+        bus.shutdown()
+    except (can.CanError, OSError) as e:
+        logger.warning("closing %s failed (link already lost?): %s: %s", bus.channel_info, type(e).__name__, e)
+        can.BusABC.shutdown(bus)  # mark it shut down so its __del__ does not try again
+
+
 def run_command(ns: argparse.Namespace) -> int:
     """``simrig run``: build the rig and bus, pace the node until the duration or a signal."""
     bus_options = {"interface", "channel"} & set(vars(ns))
@@ -137,7 +146,7 @@ def run_command(ns: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        bus.shutdown()
+        close_bus(bus)
         if server is not None:
             server.stop()
     c = node.counters

@@ -77,8 +77,10 @@ class SimRigNode:
     COMMAND_TIMEOUT_S = 0.100
     #: Frames drained per step at most (bounds a step when the bus floods).
     MAX_RX_PER_STEP = 1000
-    #: Wall-time lag after which :meth:`run` stops trying to catch up, s.
-    MAX_LAG_S = 0.25
+    #: Rig-time lag behind wall time × speed after which :meth:`run` re-bases instead of catching
+    #: up, s. Small on purpose: a burst of back-to-back steps gives the master no chance to send,
+    #: so at high speed a short hiccup of this process would otherwise trip the command watchdogs.
+    MAX_LAG_RIG_S = 0.04
     #: Minimum rig time between two log lines about a lost link, s.
     LINK_LOG_INTERVAL_S = 5.0
     COMMANDS = ("HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD")
@@ -256,10 +258,12 @@ class SimRigNode:
         """Step at wall time × ``speed`` for ``duration_s`` of rig time (or until ``stop``).
 
         Returns the number of steps run. If the machine cannot keep up it runs flat out; after a
-        lag of more than ``MAX_LAG_S`` it re-bases instead of bursting to catch up.
+        lag of more than ``MAX_LAG_RIG_S`` it re-bases instead of bursting to catch up (rig time
+        then runs a little slower than ``speed``; RIG_CLOCK tells consumers the truth).
         """
         limit = None if duration_s is None else max(0, round(duration_s / self.STEP_S))
         period = self.STEP_S / self.speed
+        max_lag_s = self.MAX_LAG_RIG_S / self.speed
         base = time.monotonic()
         done = 0
         while limit is None or done < limit:
@@ -273,6 +277,8 @@ class SimRigNode:
                     stop.wait(delay)
                 else:
                     time.sleep(delay)
-            elif delay < -self.MAX_LAG_S:
-                base = time.monotonic() - done * period
+            else:
+                if delay < -max_lag_s:
+                    base = time.monotonic() - done * period
+                time.sleep(0)  # let other threads (an in-process CAN server) deliver commands
         return done
