@@ -423,7 +423,7 @@ def test_router_notifies_ready_watchdog_and_stopping(tmp_path: Path) -> None:
                 proc.stderr.close()
 
 
-@pytest.mark.parametrize("name", ["rigbus-router.service", "rigbus-gateway.service"])
+@pytest.mark.parametrize("name", SERVICES)
 def test_unit_command_lines_match_the_clis(name: str) -> None:
     """Every option the unit and its shipped EnvironmentFile pass exists in the program's --help."""
     unit = _unit(name)
