@@ -18,6 +18,7 @@ gateway is healthy again, at most ``MAX_RESUMES`` times.
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -61,8 +62,13 @@ def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:
     return False, f"gateway state {value}"
 
 
+def _finite(x: float) -> float | None:
+    """NaN/inf -> None: readers reject non-finite floats (gateway.payload)."""
+    return x if math.isfinite(x) else None
+
+
 def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
-    """The flat ``state/controller`` map."""
+    """The flat ``state/controller`` map (None where a value is undefined, e.g. MSE at ROP 0)."""
     rep = status.seeker
     return {
         "t": status.t,
@@ -73,16 +79,19 @@ def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
         "rpm0": status.rpm0,
         "wob_sp_kg": status.wob_sp_kg,
         "rpm_sp": status.rpm_sp,
-        "rop_m_h": status.rop_m_h,
-        "mse_mpa": status.mse_mpa if status.mse_mpa < 1e12 else None,
-        "objective": rep.objective,
-        "grad_wob": rep.grad_wob,
-        "grad_rpm": rep.grad_rpm,
-        "grad_torque_wob": rep.grad_torque_wob,
+        "rop_m_h": _finite(status.rop_m_h),
+        "mse_mpa": _finite(status.mse_mpa),
+        "objective": _finite(rep.objective),
+        "grad_wob": _finite(rep.g_wob),
+        "grad_rpm": _finite(rep.g_rpm),
+        "grad_torque_wob": _finite(rep.g_torque),
+        "torque_avg_nm": _finite(rep.t_avg),
+        "penalty_kg": _finite(rep.penalty_kg),
         "adapting": rep.adapting,
-        "predictive_gate": rep.predictive_gate,
+        "predictive_active": rep.predictive_active,
         "reactive_active": rep.reactive_active,
-        "penalty_kg": rep.penalty_kg,
+        "apriori_active": rep.apriori_active,
+        "rop_limit_active": rep.rop_limit_active,
         "depth_m": status.depth_m,
         "max_depth_m": status.max_depth_m,
         "tag_pos_m": status.tag_pos_m,
@@ -111,14 +120,14 @@ class ControllerLoop:
     WAIT_S = 0.05
     #: dt above this (rig s) is treated as a gap: the program steps with this dt instead.
     MAX_DT_S = 0.2
-    #: Re-tag attempts after halts before the controller stays halted.
-    MAX_RESUMES = 3
+    #: Re-tag attempts after halts before the controller stays halted (default of ``max_resumes``).
+    MAX_RESUMES = 5
     #: Wall time allowed for pull-off and spin-down after a stop request, s.
     STOP_TIMEOUT_S = 60.0
 
     def __init__(self, session: zenoh.Session, keys: RigKeys, program: DrillingProgram, *,
                  state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
-                 exit_when_done: bool = False,
+                 exit_when_done: bool = False, max_resumes: int | None = None,
                  on_status: Callable[[ProgramStatus], None] | None = None) -> None:
         self.session = session
         self.keys = keys
@@ -129,6 +138,7 @@ class ControllerLoop:
         self._meas_timeout_s = meas_timeout_s
         self._tare_timeout_s = tare_timeout_s
         self._exit_when_done = exit_when_done
+        self._max_resumes = self.MAX_RESUMES if max_resumes is None else max_resumes
         self._on_status = on_status
         self._events: queue.SimpleQueue[tuple[EventKind, Any]] = queue.SimpleQueue()
         self._gw_alive = False
@@ -298,7 +308,7 @@ class ControllerLoop:
             self._was_unhealthy = False
             self.program.gateway_ready()
         elif self.program.phase is Phase.HALTED and self._was_unhealthy and not self.stop_event.is_set():
-            if self.stats.resumes >= self.MAX_RESUMES:
+            if self.stats.resumes >= self._max_resumes:
                 return
             self.stats.resumes += 1
             self._was_unhealthy = False

@@ -80,7 +80,7 @@ class ProgramConfig:
     wob_ramp_kg_s: float = 0.5
     #: Constant-WOB drilling after the ramp, before the excitation period, s.
     settle_s: float = 10.0
-    #: Target depth below the tag point, m; None: only the rig's target_depth flag stops.
+    #: Target depth below the first tag point, m; None: only the rig's target_depth flag stops.
     target_depth_m: float | None = 0.5
     #: Lifting speed for tare and pull-off, m/s (magnitude; lifting is negative velocity).
     lift_speed_m_s: float = 0.01
@@ -94,6 +94,8 @@ class ProgramConfig:
     tare_timeout_s: float = 5.0
     #: Tare attempts before halting.
     tare_attempts: int = 3
+    #: Tare again when resuming after a halt (default: only the first start tares).
+    retare_on_resume: bool = False
     #: Measured |RPM| below this counts as stopped, rpm.
     stopped_rpm: float = 2.0
     #: ... for this long, s.
@@ -137,7 +139,7 @@ class ProgramStatus:
     rpm_sp: float = 0.0
     rop_m_h: float = 0.0
     mse_mpa: float = 0.0
-    depth_m: float = 0.0  # block below the tag point now, m
+    depth_m: float = 0.0  # block below the first tag point now, m
     max_depth_m: float = 0.0  # deepest block position below the tag point so far, m
     tag_pos_m: float | None = None
     seeker: SeekerState = field(default_factory=SeekerState)
@@ -182,6 +184,8 @@ class DrillingProgram:
         self._tare_sent_t = 0.0
         self._tare_tries = 0
         self._tare_done = False
+        self._tared_once = False
+        self._depth_datum_m: float | None = None
         self._still_since: float | None = None
         self._lift_start_pos: float | None = None
         self._baseline_sum = 0.0
@@ -233,7 +237,7 @@ class DrillingProgram:
             return
         self._tare_pending = False
         if ok:
-            self._tare_done = True
+            self._tare_done = self._tared_once = True
             logger.info("tare done %s", detail)
         else:
             logger.warning("tare refused (attempt %d): %s", self._tare_tries, detail)
@@ -251,8 +255,8 @@ class DrillingProgram:
         self.status.rop_m_h = self._rop_m_h
         self.status.mse_mpa = mse_mpa(self._wob_for_seeker(meas), meas.rpm, meas.torque_nm, self._rop_m_h,
                                       self._bit_area_mm2)
-        if self.status.tag_pos_m is not None:
-            self.status.depth_m = meas.block_pos_m - self.status.tag_pos_m
+        if self._depth_datum_m is not None:
+            self.status.depth_m = meas.block_pos_m - self._depth_datum_m
             self.status.max_depth_m = max(self.status.max_depth_m, self.status.depth_m)
         if self.phase not in SILENT_PHASES and self.phase is not Phase.DONE:
             fault = _fault_of(meas)
@@ -266,7 +270,9 @@ class DrillingProgram:
 
     # --- phases ---------------------------------------------------------------------------------
     def _start_sequence(self) -> None:
-        self._tare_done = False
+        # Re-tare only if configured: after a halt the gateway's safe stop may leave the bit
+        # barely off bottom, and tagging works relative to the off-bottom level anyway.
+        self._tare_done = self._tared_once and not self.config.retare_on_resume
         self._tare_pending = False
         self._tare_tries = 0
         self._still_since = None
@@ -335,6 +341,8 @@ class DrillingProgram:
         if meas.wob_filt_kg - baseline >= cfg.tag_wob_kg:
             self._wob_baseline_kg = baseline
             self.status.tag_pos_m = meas.block_pos_m
+            if self._depth_datum_m is None:
+                self._depth_datum_m = meas.block_pos_m  # depth counts from the first tag
             self._wob_cmd = cfg.ramp_rpm_wob_kg
             self._enter(Phase.RAMP_RPM, f"tagged at {meas.block_pos_m:.4f} m")
             return self._ramp_rpm(meas, dt_s)

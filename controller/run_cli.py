@@ -86,7 +86,7 @@ def run_command(args: argparse.Namespace) -> int:
     with zenoh.open(zenoh_config(args, cfg)) as session:
         loop = ControllerLoop(session, RigKeys(cfg.rig_id), program, state_hz=cfg.loop.state_hz,
                               meas_timeout_s=cfg.loop.meas_timeout_s, tare_timeout_s=cfg.loop.tare_timeout_s,
-                              exit_when_done=cfg.loop.exit_when_done)
+                              exit_when_done=cfg.loop.exit_when_done, max_resumes=cfg.loop.max_resumes)
         restore = _install_stop_handlers(loop.stop_event)
         try:
             status = loop.run(duration_s=args.duration)

@@ -123,6 +123,7 @@ class LoopSettings:
     meas_timeout_s: float = 2.0  # no meas for this long while commanding -> halt
     tare_timeout_s: float = 3.0  # the tare query's own timeout
     exit_when_done: bool = False  # leave the process once the program is DONE
+    max_resumes: int = 5  # re-tag attempts after halts before staying halted
 
 
 @dataclass

@@ -196,7 +196,8 @@ def test_halt_stops_commanding_and_resume_retags_from_the_last_wob0() -> None:
     for _ in range(3000):
         bench.step()
     wob0 = bench.program.status.wob0_kg
-    assert wob0 > 15.0
+    first_tag = bench.program.status.tag_pos_m
+    assert wob0 > 15.0 and first_tag is not None
     bench.program.halt("gateway state SAFE_STOP")
     assert bench.program.phase is Phase.HALTED and bench.program.status.reason == "gateway state SAFE_STOP"
     assert all(bench.step() == SILENT for _ in range(20))
@@ -207,6 +208,9 @@ def test_halt_stops_commanding_and_resume_retags_from_the_last_wob0() -> None:
     bench.run_until(Phase.EXCITE, max_rig_s=120.0)
     assert bench.commands[-1].wob_kg == pytest.approx(wob0)
     assert bench.program.status.halts == 1
+    # Tared once (the first start); depth still counts from the first tag point.
+    assert sum(1 for c in bench.commands if c.tare) == 1
+    assert bench.program.status.depth_m == pytest.approx(bench.rig.state.block_pos_m - first_tag, abs=1e-4)
 
 
 def test_estop_in_measurements_halts() -> None:

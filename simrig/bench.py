@@ -1,0 +1,267 @@
+"""The one-command bench: simrig, gateway and controller as three processes, recorded and summarised.
+
+``python -m simrig bench`` (``make bench``) starts, each as ``sys.executable -m ...``:
+
+1. ``simrig run`` - the lab rig on CAN: ``socketcan vcan0`` if it exists, else a
+   python-can-remote server on 127.0.0.1 hosted by the simrig;
+2. ``gateway run`` - listening for Zenoh on ``--endpoint`` (default ``tcp/127.0.0.1:7447``);
+3. ``gateway.telemetry record`` - the recording of ``rig/<id>/**``;
+4. ``controller run --exit-when-done`` - the drilling program (Article 2 style experiment).
+
+It prints one live progress line, ends when the controller is DONE, at the rig-time bound
+(``--duration``: then the controller is asked to finish: pull off, stop rotation) or on Ctrl-C,
+and then stops the processes (SIGTERM, then SIGKILL after ``TERM_TIMEOUT_S``). The run folder
+``runs/<UTC timestamp>/`` gets the recording, a CSV export, the PNG plot (thesis Fig. 6-9 style),
+``summary.json``/``summary.txt`` and each process's log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import socket
+import threading
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from gateway.keys import RigKeys, validate_rig_id
+from simrig.bench_procs import ProcessSet
+from simrig.bench_summary import format_summary, summarize, write_summary
+from simrig.labconfig import LabRigConfig
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: SocketCAN interface used when present.
+VCAN = "vcan0"
+
+
+@dataclass
+class BenchOptions:
+    """What to drill and how (rig time in s)."""
+
+    formation: str = "A"
+    founder: bool = True
+    torque_limit_nm: float | None = None
+    seeker: str = "wob"
+    wob0_kg: float = 15.0
+    rpm: float = 200.0
+    speed: float = 10.0
+    #: Rig-time bound of the run, s (Article 2 runs: 460-800 s; 1200 s is 2 min wall at 10x).
+    duration_s: float = 1200.0
+    target_depth_m: float = 0.5
+    out_dir: Path = Path("runs")
+    endpoint: str = DEFAULT_ENDPOINT
+    rig_id: str = "sim0"
+    seed: int = 0
+    can: str = "auto"  # auto | vcan | remote
+    extra_controller_args: list[str] = field(default_factory=list)
+
+
+def vcan_available(name: str = VCAN) -> bool:
+    """True if SocketCAN interface ``name`` exists and AF_CAN sockets work here."""
+    if not os.path.exists(f"/sys/class/net/{name}") or not hasattr(socket, "AF_CAN"):
+        return False
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
+            s.bind((name,))
+    except OSError:
+        return False
+    return True
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def endpoint_port(endpoint: str) -> int:
+    """Port of a ``tcp/127.0.0.1:PORT`` endpoint (the bench is loopback only)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto != "tcp" or host not in ("127.0.0.1", "localhost") or not port.isdigit():
+        raise ValueError(f"bench endpoint must be tcp/127.0.0.1:<port>, got {endpoint!r}")
+    return int(port)
+
+
+def make_run_dir(out_dir: Path) -> Path:
+    """``out_dir/<UTC timestamp>`` (suffixed if it exists)."""
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+    for n in range(100):
+        path = out_dir / (stamp if n == 0 else f"{stamp}-{n}")
+        try:
+            path.mkdir(parents=True)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"cannot create a run folder under {out_dir}")
+
+
+#: Simulation speed per doubling of the gateway's rig-time timeouts (see gateway_config_text).
+TIMEOUT_SPEED_SCALE = 4.0
+
+
+def gateway_config_text(rig: LabRigConfig, speed: float) -> str:
+    """Gateway TOML for the simulated rig.
+
+    The load cell's initial tare is the rig's frame weight. The gateway's staleness timeouts are
+    in rig seconds; above ``TIMEOUT_SPEED_SCALE``x they are stretched by ``speed / scale`` so
+    that a few tens of ms of wall-time scheduling delay on a loaded machine is not a stale
+    command (at 10x, 25 ms of wall time is the default 0.25 s command TTL).
+    """
+    k = max(1.0, speed / TIMEOUT_SPEED_SCALE)
+    return ("# written by simrig bench\n[loadcell]\n"
+            f"tare_kg = {rig.tare_kg}  # simulated guide frame + top drive\n"
+            f"[timeouts]  # defaults x {k:g} for speed {speed:g}\n"
+            f"watchdog_s = {0.5 * k:g}\ncommand_ttl_s = {0.25 * k:g}\nstatus_timeout_s = {0.1 * k:g}\n"
+            f"future_tolerance_s = {0.1 * k:g}\n")
+
+
+def _python_m(*args: str) -> list[str]:
+    import sys
+
+    return [sys.executable, "-m", *args]
+
+
+def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[str, list[str]]:
+    """The command line of each process (``can_port`` None: SocketCAN vcan0)."""
+    if can_port is None:
+        sim_bus = ["-i", "socketcan", "-c", VCAN]
+        gw_bus = sim_bus
+    else:
+        sim_bus = ["--serve-can", f"127.0.0.1:{can_port}"]
+        gw_bus = ["-i", "remote", "-c", f"ws://127.0.0.1:{can_port}/"]
+    ep = opts.endpoint
+    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--seeker", opts.seeker,
+           "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
+    if opts.torque_limit_nm is not None:
+        ctl += ["--torque-limit", str(opts.torque_limit_nm)]
+    return {
+        "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
+                            "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed)),
+        "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, "--rig-id", opts.rig_id,
+                             "--config", str(run_dir / "gateway.toml")),
+        "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep,
+                              "--out", str(run_dir / "recording.rbrec"), "--quiet"),
+        "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
+    }
+
+
+@dataclass
+class BenchResult:
+    """Where the run went and what it found."""
+
+    run_dir: Path
+    summary: dict[str, Any]
+    exit_codes: dict[str, int | None]
+
+
+def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = None) -> BenchResult:
+    """Run one bench experiment; ``stop`` (e.g. set by Ctrl-C) ends it early but cleanly."""
+    validate_rig_id(opts.rig_id)
+    endpoint_port(opts.endpoint)
+    stop = stop or threading.Event()
+    run_dir = make_run_dir(opts.out_dir)
+    (run_dir / "gateway.toml").write_text(gateway_config_text(LabRigConfig(), opts.speed))
+    use_vcan = opts.can == "vcan" or (opts.can == "auto" and vcan_available())
+    can_port = None if use_vcan else free_port()
+    cmds = commands(opts, run_dir, can_port)
+    can_text = f"socketcan {VCAN}" if use_vcan else f"python-can-remote ws://127.0.0.1:{can_port}/"
+    out.write(f"bench: run folder {run_dir}, CAN {can_text}, Zenoh {opts.endpoint}, rig {opts.rig_id}, "
+              f"speed {opts.speed:g}x\n")
+    out.flush()
+    procs = ProcessSet(run_dir, RigKeys(opts.rig_id), opts.endpoint, out)
+    process_faults: list[str] = []
+    try:
+        process_faults = procs.run(cmds, can_port, opts.duration_s, opts.speed, stop)
+    finally:
+        procs.stop_all()
+    process_faults += procs.exit_faults()
+    out.write("\n")
+    meta = {"options": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()},
+            "can": "socketcan" if use_vcan else "remote", "exit_codes": procs.exit_codes(),
+            "started_utc": run_dir.name}
+    summary = finish(run_dir, meta, process_faults, out)
+    return BenchResult(run_dir, summary, procs.exit_codes())
+
+
+def finish(run_dir: Path, meta: dict[str, Any], process_faults: list[str], out: TextIO) -> dict[str, Any]:
+    """Export CSV, plot, summarise (each step runs even if an earlier one failed)."""
+    rec = run_dir / "recording.rbrec"
+    csv_path, png = run_dir / "run.csv", run_dir / "run.png"
+    faults = list(process_faults)
+    if not rec.exists():
+        faults.append("no recording written")
+    else:
+        for what, args in (("export", ["export", str(rec), "--csv", str(csv_path)]),
+                           ("plot", ["plot", str(rec), "--png", str(png)])):
+            code = ProcessSet.run_tool(_python_m("gateway.telemetry", *args), run_dir / f"{what}.log")
+            if code != 0:
+                faults.append(f"telemetry {what} exited with {code} (see {what}.log)")
+    if csv_path.exists():
+        summary = summarize(csv_path, meta, faults)
+    else:
+        summary = {"rop_initial_m_h": None, "rop_final_m_h": None, "wob0_initial_kg": None,
+                   "wob0_final_kg": None, "faults": faults, "meta": meta}
+    write_summary(run_dir, summary)
+    out.write(format_summary(summary))
+    out.write(f"bench: results in {run_dir}\n")
+    out.flush()
+    return summary
+
+
+def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``bench`` on the simrig command line."""
+    d = BenchOptions()
+    p = subparsers.add_parser("bench", help="three-process bench: simrig + gateway + controller, recorded",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--formation", choices=("A", "B", "AB"), type=str.upper, default=d.formation,
+                   help="rock: concrete A, B, or AB (20 cm A over 40 cm B); default A")
+    p.add_argument("--founder", action=argparse.BooleanOptionalAction, default=d.founder,
+                   help="simulated founder layer (Article 2 Eq. 17), default on")
+    p.add_argument("--torque-limit", type=float, default=None, metavar="NM",
+                   help="torque constraint of the seeker, N.m (Article 2 experiment 2: 4.5)")
+    p.add_argument("--seeker", choices=("wob", "wob_rpm"), default=d.seeker, help="WOB-only or WOB+RPM seeker")
+    p.add_argument("--wob0", type=float, default=d.wob0_kg, metavar="KG", help="starting WOB0 (default 15 kg)")
+    p.add_argument("--rpm", type=float, default=d.rpm, help="RPM / RPM0 (default 200)")
+    p.add_argument("--speed", type=float, default=d.speed, help="rig time per wall time (default 10)")
+    p.add_argument("--duration", type=float, default=d.duration_s, metavar="S",
+                   help=f"rig-time bound of the run (default {d.duration_s:g} s; target depth usually ends it)")
+    p.add_argument("--target-depth", type=float, default=d.target_depth_m, metavar="M",
+                   help="depth below the tag point at which drilling stops (default 0.5 m)")
+    p.add_argument("--out", type=Path, default=d.out_dir, help="folder for run folders (default runs)")
+    p.add_argument("--endpoint", default=d.endpoint, help=f"gateway Zenoh endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--rig-id", default=d.rig_id, help="rig id (default sim0)")
+    p.add_argument("--seed", type=int, default=d.seed, help="sensor-noise seed of the simrig (default 0)")
+    p.add_argument("--can", choices=("auto", "vcan", "remote"), default=d.can,
+                   help="CAN transport: auto (vcan0 if present, else python-can-remote), vcan, remote")
+    p.set_defaults(func=bench_command)
+    return p
+
+
+def bench_command(ns: argparse.Namespace) -> int:
+    """``simrig bench``: 0 when the controller finished its program without faults, else 1."""
+    import signal
+    import sys
+
+    opts = BenchOptions(formation=ns.formation, founder=ns.founder, torque_limit_nm=ns.torque_limit,
+                        seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
+                        target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=ns.endpoint, rig_id=ns.rig_id,
+                        seed=ns.seed, can=ns.can)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        logger.warning("signal %d: stopping the bench", signum)
+        stop.set()
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = run_bench(opts, sys.stdout, stop)
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    return 0 if result.summary.get("final_phase") == "done" and not result.summary.get("faults") else 1

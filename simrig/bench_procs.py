@@ -1,0 +1,248 @@
+"""The bench's child processes: start in order, watch, show progress, stop (SIGTERM then SIGKILL).
+
+Every wait is bounded (``*_TIMEOUT_S``, wall seconds). Children run in their own session so a
+Ctrl-C in the terminal reaches only the bench, which then stops them in order: controller first
+(it finishes its program: pull off, stop rotation), then recorder, gateway and simrig.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import zenoh
+
+from gateway.errors import ConfigError, PayloadError
+from gateway.keys import RigKeys
+from gateway.payload import telemetry
+from gateway.zenoh_args import make_config
+
+logger = logging.getLogger(__name__)
+
+#: Stop order (reverse of start order).
+STOP_ORDER = ("controller", "recorder", "gateway", "simrig")
+CM_MIN_PER_M_H = 100.0 / 60.0
+
+
+@dataclass
+class Child:
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: Any
+    stopped_by_us: bool = False
+
+
+class ProcessSet:
+    """The bench's processes and its own Zenoh session (progress line only)."""
+
+    #: Wall time allowed for each process to come up, s.
+    STARTUP_TIMEOUT_S = 30.0
+    #: Wall time for the controller to finish (pull off, stop rotation) after SIGTERM, s.
+    STOP_GRACE_S = 30.0
+    #: Wall time between SIGTERM and SIGKILL for the other processes, s.
+    TERM_TIMEOUT_S = 5.0
+    #: Progress line period, s (wall).
+    PROGRESS_PERIOD_S = 0.5
+    #: Wall-time slack on top of duration/speed before the bench gives up, s.
+    WALL_SLACK_S = 120.0
+    #: Telemetry tools (export, plot) must finish within this, s.
+    TOOL_TIMEOUT_S = 300.0
+
+    def __init__(self, run_dir: Path, keys: RigKeys, endpoint: str, out: TextIO) -> None:
+        self.run_dir = run_dir
+        self.keys = keys
+        self.endpoint = endpoint
+        self.out = out
+        self.children: dict[str, Child] = {}
+        self._lock = threading.Lock()
+        self._meas: dict[str, Any] = {}
+        self._ctl: dict[str, Any] = {}
+
+    # --- starting ---------------------------------------------------------------------------
+    def start(self, name: str, cmd: list[str]) -> Child:
+        log = open(self.run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop_all
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 start_new_session=True, env=env)
+        child = Child(name, popen, log)
+        self.children[name] = child
+        logger.info("started %s (pid %d): %s", name, popen.pid, " ".join(cmd))
+        return child
+
+    def _wait_for(self, what: str, ready: Any, child: Child) -> None:
+        deadline = time.monotonic() + self.STARTUP_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if child.popen.poll() is not None:
+                raise ConfigError(f"{child.name} exited with {child.popen.returncode} while starting "
+                                  f"(see {self.run_dir / (child.name + '.log')})")
+            if ready():
+                return
+            time.sleep(0.05)
+        raise ConfigError(f"{what} not ready after {self.STARTUP_TIMEOUT_S:g} s")
+
+    def run(self, cmds: dict[str, list[str]], can_port: int | None, duration_s: float, speed: float,
+            stop: threading.Event) -> list[str]:
+        """Start everything, watch until done / duration / stop; return process faults."""
+        port = int(self.endpoint.rsplit(":", 1)[1])
+        if _port_open(port):
+            raise ConfigError(f"Zenoh endpoint {self.endpoint} is already in use (another bench or router?); "
+                              "pass --endpoint tcp/127.0.0.1:<free port>")
+        sim = self.start("simrig", cmds["simrig"])
+        sim_log = self.run_dir / "simrig.log"
+        if can_port is not None:
+            # The simrig prints the server URL once it is listening (a raw probe would upset it).
+            self._wait_for(f"CAN server on 127.0.0.1:{can_port}",
+                           lambda: b"python-can-remote server at" in sim_log.read_bytes(), sim)
+        else:
+            time.sleep(0.5)
+        gw = self.start("gateway", cmds["gateway"])
+        self._wait_for(f"gateway on {self.endpoint}", lambda: _port_open(port), gw)
+        conf = make_config(connect=[self.endpoint])
+        with zenoh.open(conf) as session:
+            alive = threading.Event()
+            subs = [
+                session.declare_subscriber(self.keys.meas, self._on_meas),
+                session.declare_subscriber(self.keys.state_controller, self._on_ctl),
+                session.liveliness().declare_subscriber(self.keys.alive_gateway, lambda s: alive.set(),
+                                                        history=True),
+            ]
+            try:
+                self._wait_for("gateway liveliness token", alive.is_set, gw)
+                rec = self.start("recorder", cmds["recorder"])
+                log_path = self.run_dir / "recorder.log"
+                self._wait_for("recorder", lambda: b"recording rig/" in log_path.read_bytes(), rec)
+                self.start("controller", cmds["controller"])
+                return self._watch(duration_s, speed, stop)
+            finally:
+                for sub in subs:
+                    sub.undeclare()
+
+    # --- watching ---------------------------------------------------------------------------
+    def _on_meas(self, sample: zenoh.Sample) -> None:
+        try:
+            obj = telemetry(sample.payload.to_bytes())
+        except PayloadError:
+            return
+        with self._lock:
+            self._meas = obj
+
+    def _on_ctl(self, sample: zenoh.Sample) -> None:
+        try:
+            obj = telemetry(sample.payload.to_bytes())
+        except PayloadError:
+            return
+        with self._lock:
+            self._ctl = obj
+
+    def _watch(self, duration_s: float, speed: float, stop: threading.Event) -> list[str]:
+        faults: list[str] = []
+        wall_deadline = time.monotonic() + duration_s / speed + self.WALL_SLACK_S
+        t_start: float | None = None
+        finishing = False
+        finish_deadline = math.inf
+        ctl = self.children["controller"]
+        while True:
+            stop.wait(self.PROGRESS_PERIOD_S)
+            self.progress()
+            if ctl.popen.poll() is not None:
+                return faults
+            for name, child in self.children.items():
+                if name != "controller" and child.popen.poll() is not None:
+                    faults.append(f"{name} exited unexpectedly with {child.popen.returncode}")
+                    return faults
+            now = time.monotonic()
+            with self._lock:
+                t = self._meas.get("t")
+            if isinstance(t, (int, float)) and t_start is None:
+                t_start = float(t)
+            over = t_start is not None and isinstance(t, (int, float)) and t - t_start >= duration_s
+            if not finishing and (stop.is_set() or over or now > wall_deadline):
+                why = "stop requested" if stop.is_set() else ("rig-time bound" if over else "wall-time bound")
+                if now > wall_deadline:
+                    faults.append("wall-time bound reached before the run ended")
+                self.out.write(f"\nbench: {why}: asking the controller to finish\n")
+                self._signal(ctl, signal.SIGTERM)
+                finishing, finish_deadline = True, now + self.STOP_GRACE_S
+            elif finishing and now > finish_deadline:
+                faults.append("controller did not finish within the grace time")
+                return faults
+
+    def progress(self) -> None:
+        """Write the one-line status (``\\r``, no newline)."""
+        with self._lock:
+            m, c = dict(self._meas), dict(self._ctl)
+
+        def f(obj: dict[str, Any], key: str, fmt: str, scale: float = 1.0) -> str:
+            v = obj.get(key)
+            return format(v * scale, fmt) if isinstance(v, (int, float)) and not isinstance(v, bool) else "-"
+
+        line = (f"t {f(m, 't', '7.1f')} s | depth {f(c, 'depth_m', '6.3f')} m | {str(c.get('phase', '-')):13s} | "
+                f"WOB {f(m, 'wob_filt_kg', '5.1f')} kg | WOB0 {f(c, 'wob0_kg', '5.2f')} kg | "
+                f"RPM {f(m, 'rpm', '5.0f')} | ROP {f(c, 'rop_m_h', '5.2f', CM_MIN_PER_M_H)} cm/min | "
+                f"T {f(m, 'torque_nm', '4.2f')} N.m")
+        self.out.write("\r" + line)
+        self.out.flush()
+
+    # --- stopping ---------------------------------------------------------------------------
+    @staticmethod
+    def _signal(child: Child, sig: int) -> None:
+        if child.popen.poll() is None:
+            child.stopped_by_us = True
+            with contextlib.suppress(ProcessLookupError):
+                child.popen.send_signal(sig)
+
+    def stop_all(self) -> None:
+        """Stop the children in :data:`STOP_ORDER` (bounded), close their logs."""
+        for name in STOP_ORDER:
+            child = self.children.get(name)
+            if child is None:
+                continue
+            timeout = self.STOP_GRACE_S if name == "controller" else self.TERM_TIMEOUT_S
+            self._signal(child, signal.SIGTERM)
+            try:
+                child.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                logger.warning("%s did not stop in %.0f s: killing it", name, timeout)
+                child.popen.kill()
+                child.popen.wait(timeout=self.TERM_TIMEOUT_S)
+            child.log.close()
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {name: c.popen.returncode for name, c in self.children.items()}
+
+    def exit_faults(self) -> list[str]:
+        """Bad exits: the controller not DONE (non-zero), or a tool failing on its own."""
+        faults = []
+        ctl = self.children.get("controller")
+        if ctl is not None and ctl.popen.returncode not in (0, None):
+            faults.append(f"controller exited with {ctl.popen.returncode} (program not done; see controller.log)")
+        rec = self.children.get("recorder")
+        if rec is not None and rec.popen.returncode not in (0, None, -signal.SIGTERM):
+            faults.append(f"recorder exited with {rec.popen.returncode} (see recorder.log)")
+        return faults
+
+    @classmethod
+    def run_tool(cls, cmd: list[str], log_path: Path) -> int:
+        """Run a short tool to completion (bounded), output to ``log_path``."""
+        with open(log_path, "wb") as log:
+            try:
+                return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      timeout=cls.TOOL_TIMEOUT_S, check=False).returncode
+            except subprocess.TimeoutExpired:
+                return -1
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
