@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -15,6 +18,7 @@ from gateway.keys import RigKeys
 from gateway.payload import ENCODING, Measurement, pack
 from gateway.telemetry.recorder import Recorder, RecorderConfig
 from gateway.telemetry.recording import RecordKind, read_recording, scan_recording
+from gateway.zenoh_args import make_config
 
 KEYS = RigKeys("sim0")
 WAIT_S = 10.0
@@ -191,3 +195,99 @@ def test_write_error_stops_recording_and_surfaces(peers, tmp_path: Path) -> None
     with pytest.raises(OSError):
         rec.check()
     assert [r.payload for r in read_recording(tmp_path / "e.rbrec")] == [meas_payload(0)]
+
+
+class CuttableLink:
+    """A loopback TCP forwarder between two Zenoh peers whose connections the test can cut.
+
+    Cutting closes every forwarded connection and refuses new ones until ``heal``: the peers see
+    a real link loss (not a mock), and what is published meanwhile never reaches the recorder.
+    """
+
+    def __init__(self, target_port: int) -> None:
+        self.target_port = target_port
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listener.getsockname()[1]
+        self.accepting = threading.Event()
+        self.accepting.set()
+        self._lock = threading.Lock()
+        self._conns: list[socket.socket] = []
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, _ = self.listener.accept()
+            except OSError:
+                return  # closed
+            if not self.accepting.is_set():
+                conn.close()
+                continue
+            upstream = socket.create_connection(("127.0.0.1", self.target_port))
+            with self._lock:
+                self._conns += [conn, upstream]
+            for src, dst in ((conn, upstream), (upstream, conn)):
+                threading.Thread(target=self._pipe, args=(src, dst), daemon=True).start()
+
+    @staticmethod
+    def _pipe(src: socket.socket, dst: socket.socket) -> None:
+        try:
+            while data := src.recv(65536):
+                dst.sendall(data)
+        except OSError:
+            pass  # the other direction was cut
+        for s in (src, dst):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+
+    def cut(self) -> None:
+        self.accepting.clear()
+        with self._lock:
+            for s in self._conns:
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+                s.close()
+            self._conns.clear()
+
+    def heal(self) -> None:
+        self.accepting.set()
+
+    def close(self) -> None:
+        self.cut()
+        self.listener.close()
+
+
+def test_link_loss_is_reported_by_both_seq_gaps_and_zenoh_miss_detection(tmp_path: Path, port: int) -> None:
+    pub_port = port
+    with zenoh.open(make_config(listen=[f"tcp/127.0.0.1:{pub_port}"])) as pub_session:
+        link = CuttableLink(pub_port)
+        try:
+            with zenoh.open(make_config(connect=[f"tcp/127.0.0.1:{link.port}"])) as rec_session, \
+                    Recorder(rec_session, "sim0", tmp_path / "cut.rbrec") as rec:
+                pub = zenoh.ext.declare_advanced_publisher(
+                    pub_session, KEYS.meas, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK,
+                    sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.1, sporadic_heartbeat=None),
+                    publisher_detection=True)
+                probe = pub_session.declare_publisher(KEYS.meas)
+                wait_matched(probe)
+                for seq in range(5):
+                    pub.put(meas_payload(seq))
+                assert wait_for(lambda: rec.stats.records >= 5)
+                link.cut()
+                assert wait_for(lambda: not probe.matching_status.matching), "the link was not cut"
+                for seq in range(5, 12):  # lost: no route to the recorder
+                    pub.put(meas_payload(seq))
+                link.heal()
+                wait_matched(probe)  # the recorder's session reconnected
+                probe.undeclare()
+                for seq in range(12, 15):
+                    pub.put(meas_payload(seq))
+                assert wait_for(lambda: rec.stats.keys[KEYS.meas].samples >= 8 and rec.stats.missed_samples >= 7)
+                pub.undeclare()
+        finally:
+            link.close()
+    meas = rec.stats.keys[KEYS.meas]
+    assert (meas.samples, meas.gaps, meas.missed) == (8, 1, 7)
+    assert rec.stats.missed_samples == 7 and rec.stats.miss_events == 1
+    misses = [r for r in read_recording(tmp_path / "cut.rbrec") if r.kind is RecordKind.MISS]
+    assert len(misses) == 1 and msgpack.unpackb(misses[0].payload)["nb"] == 7
