@@ -20,7 +20,7 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
         description="Run a thesis scenario in-process, write DIR/<name>.csv and .png, print thesis vs run.",
     )
     p.add_argument("article", choices=("article1", "article2", "article3"), help="which article's runs")
-    p.add_argument("--sim", type=int, help="simulation number (article1: 1-4, article3: 1-5)")
+    p.add_argument("--sim", type=int, help="simulation number (article1: 1-4, article2 full-scale: 1-4, article3: 1-5)")
     p.add_argument("--experiment", type=int, help="experiment number (article2: 1-4)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--no-plot", action="store_true", help="write the CSV only")
@@ -43,11 +43,17 @@ def run_reproduce(args: argparse.Namespace) -> int:
         result = article3.run(args.sim, duration)
         paths = article3.write(result, args.out, plot=not args.no_plot)
         text = article3.report(result)
+    elif args.article == "article2" and args.sim is not None:
+        from controller.reproduce import openlab
+
+        result_ol = openlab.run(args.sim, seed=args.seed, duration_s=args.duration)
+        paths = openlab.write(result_ol, args.out, plot=not args.no_plot)
+        text = openlab.report(result_ol)
     elif args.article == "article2":
         from controller.reproduce import article2
 
         if args.experiment is None:
-            raise ConfigError("reproduce article2 needs --experiment N (1..4)")
+            raise ConfigError("reproduce article2 needs --experiment N (1..4, lab rig) or --sim N (1..4, full scale)")
         result2 = article2.run(args.experiment, seed=args.seed, duration_s=args.duration)
         paths = article2.write(result2, args.out, plot=not args.no_plot)
         text = article2.report(result2)
