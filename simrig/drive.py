@@ -53,6 +53,11 @@ HOIST_LATCHED = HoistFault.COMM_TIMEOUT | HoistFault.OVERLOAD | HoistFault.DRIVE
 TOPDRIVE_LATCHED = TopdriveFault.COMM_TIMEOUT | TopdriveFault.STALL | TopdriveFault.DRIVE_FAULT
 
 
+#: Every hoist / top-drive fault value as a flag, by value (constructing an IntFlag is slow).
+HOIST_FAULT_BY_VALUE = tuple(HoistFault(v) for v in range(32))
+TOPDRIVE_FAULT_BY_VALUE = tuple(TopdriveFault(v) for v in range(32))
+
+
 def resolve_state(estop: bool, latched_faults: int, enable: bool) -> DriveState:
     """A drive's state: e-stop first, then a latched fault, then the enable request."""
     if estop:

@@ -84,9 +84,13 @@ class LabRigConfig:
             raise ConfigError(f'LabRigConfig "pilot_depth_m" must be in [0, rock height), got {self.pilot_depth_m}')
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class LabRigState:
-    """Snapshot of the rig after a step. ``*_true_*`` and ``wob_kg`` are noise-free."""
+    """Snapshot of the rig after a step. ``*_true_*`` and ``wob_kg`` are noise-free.
+
+    A fresh copy per read: changing it changes nothing in the rig. (Not ``frozen``: a frozen
+    dataclass of this size costs several µs more per step in a 50 Hz loop.)
+    """
 
     t_s: float
     block_pos_m: float  # encoder reading (noisy)

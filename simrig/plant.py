@@ -27,7 +27,15 @@ import math
 import numpy as np
 
 from gateway.errors import ConfigError
-from simrig.drive import DriveState, HoistFault, PumpState, TopdriveFault, resolve_state
+from simrig.drive import (
+    HOIST_FAULT_BY_VALUE,
+    TOPDRIVE_FAULT_BY_VALUE,
+    DriveState,
+    HoistFault,
+    PumpState,
+    TopdriveFault,
+    resolve_state,
+)
 from simrig.founder import founder_rop_m_s
 from simrig.labconfig import LabRigConfig, LabRigState
 
@@ -267,11 +275,11 @@ class LabRig:
         """Snapshot of the rig (measurements with this step's noise)."""
         cfg = self.config
         n_hook, n_pos, n_torque, n_rpm, n_flow = self._n
-        hoist_fault = HoistFault(self._hoist_latched)
+        hoist_bits = self._hoist_latched
         if self._upper:
-            hoist_fault |= HoistFault.UPPER_LIMIT
+            hoist_bits |= HoistFault.UPPER_LIMIT
         if self._lower:
-            hoist_fault |= HoistFault.LOWER_LIMIT
+            hoist_bits |= HoistFault.LOWER_LIMIT
         hookload = self._wob + cfg.tare_kg + cfg.hookload_noise_kg * n_hook
         layer = self._stack.layer_at(self._hole) if not self._through else None
         contact = self._pos - cfg.rock_top_m
@@ -304,7 +312,7 @@ class LabRig:
             hoist_state=resolve_state(self._hoist_estop, self._hoist_latched, self._hoist_enable),
             topdrive_state=resolve_state(self._td_estop, self._td_latched, self._td_enable),
             pump_state=PumpState.RUNNING if pump_on else PumpState.OFF,
-            hoist_fault=hoist_fault,
-            topdrive_fault=TopdriveFault(self._td_latched | self._td_live),
+            hoist_fault=HOIST_FAULT_BY_VALUE[hoist_bits],
+            topdrive_fault=TOPDRIVE_FAULT_BY_VALUE[self._td_latched | self._td_live],
             layer=layer.rock.name if layer is not None else "",
         )
