@@ -257,7 +257,10 @@ class CuttableLink:
         self.listener.close()
 
 
-def test_link_loss_is_reported_by_both_seq_gaps_and_zenoh_miss_detection(tmp_path: Path, port: int) -> None:
+@pytest.mark.parametrize("cache", [False, True], ids=["no-cache", "publisher-cache"])
+def test_link_loss_is_reported_or_recovered(tmp_path: Path, port: int, cache: bool) -> None:
+    """Without a publisher cache the outage is a seq gap and a zenoh-ext Miss, both exact; with one,
+    the AdvancedSubscriber recovers the lost samples and the recording has no gap at all."""
     pub_port = port
     with zenoh.open(make_config(listen=[f"tcp/127.0.0.1:{pub_port}"])) as pub_session:
         link = CuttableLink(pub_port)
@@ -266,6 +269,7 @@ def test_link_loss_is_reported_by_both_seq_gaps_and_zenoh_miss_detection(tmp_pat
                     Recorder(rec_session, "sim0", tmp_path / "cut.rbrec") as rec:
                 pub = zenoh.ext.declare_advanced_publisher(
                     pub_session, KEYS.meas, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK,
+                    cache=zenoh.ext.CacheConfig(max_samples=100) if cache else None,
                     sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=0.1, sporadic_heartbeat=None),
                     publisher_detection=True)
                 probe = pub_session.declare_publisher(KEYS.meas)
@@ -282,11 +286,19 @@ def test_link_loss_is_reported_by_both_seq_gaps_and_zenoh_miss_detection(tmp_pat
                 probe.undeclare()
                 for seq in range(12, 15):
                     pub.put(meas_payload(seq))
-                assert wait_for(lambda: rec.stats.keys[KEYS.meas].samples >= 8 and rec.stats.missed_samples >= 7)
+                expected = 15 if cache else 8
+                assert wait_for(lambda: rec.stats.keys[KEYS.meas].samples >= expected
+                                and (cache or rec.stats.missed_samples >= 7))
                 pub.undeclare()
         finally:
             link.close()
     meas = rec.stats.keys[KEYS.meas]
+    seqs = [msgpack.unpackb(r.payload)["seq"] for r in read_recording(tmp_path / "cut.rbrec") if r.key == KEYS.meas]
+    if cache:
+        assert seqs == list(range(15))
+        assert (meas.gaps, meas.missed, rec.stats.missed_samples) == (0, 0, 0)
+        return
+    assert seqs == [0, 1, 2, 3, 4, 12, 13, 14]
     assert (meas.samples, meas.gaps, meas.missed) == (8, 1, 7)
     assert rec.stats.missed_samples == 7 and rec.stats.miss_events == 1
     misses = [r for r in read_recording(tmp_path / "cut.rbrec") if r.kind is RecordKind.MISS]

@@ -71,8 +71,10 @@ class RecorderConfig:
     #: Append to an existing recording of the same rig (recovering a torn tail) instead of
     #: truncating it.
     append: bool = False
-    #: Samples asked from publishers' caches when the recorder starts (advanced publishers only).
-    history_samples: int = 1
+    #: Samples per key asked from advanced publishers' caches when the recorder starts, when a
+    #: late publisher appears and after a link outage (zenoh-ext recovery depth). 1000 is 20 s
+    #: of 50 Hz ``meas``; a publisher keeps only what its ``CacheConfig`` allows.
+    history_samples: int = 1000
     #: Use zenoh-ext's AdvancedSubscriber (history, miss detection); False: a plain subscriber.
     advanced: bool = True
     meta: dict[str, Any] = field(default_factory=dict)
