@@ -27,17 +27,18 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import can
+import cantools
 import numpy as np
 import pytest
+from crccheck.crc import Crc8SaeJ1850
 
-from gateway.codec import RigCodec, TxCounter, default_dbc_path
+from gateway.codec import default_dbc_path
 from simrig.bitrock import CM_MIN_TO_M_S, M_S_TO_CM_MIN
 from simrig.canserver import start_can_server
 from simrig.drive import DriveState, HoistFault, TopdriveFault
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
 
-CODEC = RigCodec()
 TARE_KG = 30.0  # LabRigConfig default, what the client subtracts
 URL_RE = re.compile(r"(ws://127\.0\.0\.1:\d+/)")
 
@@ -81,11 +82,13 @@ def simrig_process() -> Iterator[subprocess.Popen[str]]:
 
 
 class RemoteMaster:
-    """A master using only python-can + the DBC, following the rig clock."""
+    """A master written with python-can, cantools and the DBC only (not our codec), following
+    the rig clock. Counter and CRC-8 SAE J1850 per the DBC's comment, CRC from crccheck."""
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
-        self.tx = TxCounter()
+        self.db = cantools.database.load_file(str(default_dbc_path()))
+        self.counters = {"HOIST_CMD": 0, "TOPDRIVE_CMD": 0}
         self.latest: dict[str, dict[str, float]] = {}
         self.t = 0.0
         self.recoveries = 0
@@ -100,20 +103,28 @@ class RemoteMaster:
         reset = recover and timed_out and not self._reset_sent
         self.recoveries += reset
         self._reset_sent = reset
-        self.bus.send(CODEC.encode_message("HOIST_CMD", {"velocity_setpoint": velocity_m_s, "enable": 1,
-                                                         "reset": reset}, self.tx.next("HOIST_CMD")))
-        self.bus.send(CODEC.encode_message("TOPDRIVE_CMD", {"rpm_setpoint": rpm, "enable": 1, "reset": reset},
-                                           self.tx.next("TOPDRIVE_CMD")))
+        self._send("HOIST_CMD", {"velocity_setpoint": velocity_m_s, "enable": 1, "reset": int(reset)})
+        self._send("TOPDRIVE_CMD", {"rpm_setpoint": rpm, "enable": 1, "reset": int(reset)})
+
+    def _send(self, name: str, signals: dict[str, float]) -> None:
+        msg = self.db.get_message_by_name(name)
+        counter = self.counters[name]
+        self.counters[name] = (counter + 1) % 256
+        data = bytearray(msg.encode({**signals, "counter": counter, "crc": 0}))
+        data[7] = Crc8SaeJ1850.calc(bytes(data[:7]))
+        self.bus.send(can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False))
 
     def tick(self) -> str:
         """Receive one frame; return its name (RIG_CLOCK updates the rig time)."""
         msg = self.bus.recv(timeout=5.0)
         assert msg is not None, "the rig went silent"
-        frame = CODEC.decode_message(msg)
-        self.latest[frame.name] = frame.signals
+        assert Crc8SaeJ1850.calc(bytes(msg.data[:7])) == msg.data[7]
+        frame = self.db.get_message_by_frame_id(msg.arbitration_id)
+        signals = frame.decode(msg.data, decode_choices=False)
+        self.latest[frame.name] = signals
         if frame.name == "RIG_CLOCK":
-            self.t = frame.signals["time"]
-        return frame.name
+            self.t = signals["time"]
+        return str(frame.name)
 
     def wob_kg(self) -> float:
         return self.latest["LOADCELL"]["hookload"] - TARE_KG
