@@ -303,3 +303,11 @@ def test_link_loss_is_reported_or_recovered(tmp_path: Path, port: int, cache: bo
     assert rec.stats.missed_samples == 7 and rec.stats.miss_events == 1
     misses = [r for r in read_recording(tmp_path / "cut.rbrec") if r.kind is RecordKind.MISS]
     assert len(misses) == 1 and msgpack.unpackb(misses[0].payload)["nb"] == 7
+
+
+def test_stop_after_the_session_was_closed_still_closes_the_file(zenoh_config, tmp_path: Path) -> None:
+    path = tmp_path / "closed.rbrec"
+    with zenoh.open(zenoh_config()) as session:
+        rec = Recorder(session, "sim0", path).start()
+    rec.stop()  # session already closed by the with block
+    assert scan_recording(path).clean_end

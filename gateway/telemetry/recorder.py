@@ -125,7 +125,11 @@ class Recorder:
         if self.config.fsync_interval_s > 0:
             self._sync_thread = threading.Thread(target=self._sync_loop, name="recorder-fsync", daemon=True)
             self._sync_thread.start()
-        self._declare()
+        try:
+            self._declare()
+        except zenoh.ZError:
+            self.stop()  # close the file, keep nothing half-declared
+            raise
         logger.info("recording %s to %s", self.keys.everything, self.path)
         return self
 
@@ -149,7 +153,11 @@ class Recorder:
     def stop(self) -> RecorderStats:
         """Undeclare the subscribers, write an END record, close the file; return the stats."""
         for entity in reversed(self._entities):
-            entity.undeclare()
+            try:
+                entity.undeclare()
+            except zenoh.ZError as e:
+                # E.g. the caller closed the session first: the file must still be closed.
+                logger.warning("undeclaring %s failed: %s", entity, e)
         self._entities.clear()
         self._stop.set()
         if self._sync_thread is not None:
