@@ -185,3 +185,6 @@ def test_errors_are_reported_without_traceback(tmp_path: Path, capsys: pytest.Ca
     assert main(["info", str(tmp_path / "missing.rbrec")]) == 1
     with pytest.raises(SystemExit):
         main(["record", "--rig-id", "bad/id", "--out", str(tmp_path / "r.rbrec")])
+    capsys.readouterr()
+    assert main(["record", "--out", str(bogus), "--duration", "0"]) == 1  # never overwrites by accident
+    assert "--append" in capsys.readouterr().err and bogus.read_text() == "not a recording"

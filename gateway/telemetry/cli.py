@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -15,7 +16,7 @@ from types import FrameType
 
 import zenoh
 
-from gateway.errors import RigbusError
+from gateway.errors import ConfigError, RigbusError
 from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
 from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
 
@@ -52,6 +53,8 @@ def _stop_on_signals() -> Iterator[threading.Event]:
 def cmd_record(ns: argparse.Namespace) -> int:
     from gateway.telemetry.recorder import Recorder, RecorderConfig
 
+    if not (ns.append or ns.force) and os.path.exists(ns.out) and os.path.getsize(ns.out) > 0:
+        raise ConfigError(f"{ns.out} exists: use --append to continue it or --force to overwrite it")
     config = RecorderConfig(fsync_interval_s=ns.fsync_interval, append=ns.append, advanced=not ns.plain)
     deadline = time.monotonic() + ns.duration if ns.duration else None
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
@@ -126,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="recording file to write")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: on signal)")
     p.add_argument("--append", action="store_true", help="append to an existing recording (recovering its tail)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.add_argument("--fsync-interval", type=float, default=0.5, help="fsync period, s (0: never; default 0.5)")
     p.add_argument("--plain", action="store_true", help="plain subscriber instead of zenoh-ext AdvancedSubscriber")
     p.add_argument("--progress", type=float, default=5.0, help="progress period, s (default 5)")
