@@ -3,8 +3,8 @@
 ``run`` puts the lab rig on a CAN bus: any python-can bus (``-i/-c`` and friends, python-can's
 own options) or, with ``--serve-can HOST:PORT``, a python-can-remote server on its own virtual
 bus in this process, so other processes can join with ``-i remote -c ws://HOST:PORT/``.
-``demo`` (alias ``bench``, for ``make bench`` until the three-process bench lands) runs a short
-in-process drill-off and prints WOB vs ROP with and without the founder layer.
+``demo`` runs a short in-process drill-off and prints WOB vs ROP with and without the founder
+layer. ``bench`` (``make bench``) is the three-process bench of :mod:`simrig.bench`.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import can
 from can.cli import add_bus_arguments, create_bus_from_namespace
 
 from gateway.errors import ConfigError
+from simrig.bench import add_bench_parser
 from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
 from simrig.demo import drill_off, format_table
 from simrig.formations import FORMATIONS, by_name
@@ -77,7 +78,7 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
 
 def add_demo_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = subparsers.add_parser(
-        "demo", aliases=["bench"], help="short in-process drill-off (no bus): WOB vs ROP, founder effect",
+        "demo", help="short in-process drill-off (no bus): WOB vs ROP, founder effect",
         description="Drill-off test on the simulated rig in this process: hold WOB steps with a PI "
                     "autodriller, measure ROP from the encoder, in concrete A with and without the "
                     "founder layer and in concrete B, until the top drive stalls.")
@@ -95,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_run_parser(subparsers)
     add_demo_parser(subparsers)
+    _add_common(add_bench_parser(subparsers), suppress=True)
     return parser
 
 

@@ -75,9 +75,14 @@ def test_run_on_a_virtual_bus_for_a_duration(can_channel: str, capsys: pytest.Ca
     assert "stopped at rig time 1.00 s" in capsys.readouterr().out
 
 
-def test_demo_and_bench_print_the_drill_off_table(capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_prints_the_drill_off_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--hold", "10"]) == 0
     out = capsys.readouterr().out
     assert "A, founder (Eq. 17)" in out and "STALL" in out and "13 -> 7.86 cm/min" in out
-    assert main(["bench", "--hold", "10"]) == 0
+    assert main(["demo", "--hold", "10"]) == 0
     assert capsys.readouterr().out == out  # same seed, same table
+
+
+def test_bench_subcommand_is_the_three_process_bench() -> None:
+    ns = build_parser().parse_args(["bench", "--formation", "ab", "--speed", "20", "--debug"])
+    assert ns.func.__module__ == "simrig.bench" and ns.formation == "AB" and ns.speed == 20.0 and ns.debug
