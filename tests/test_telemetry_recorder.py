@@ -113,6 +113,26 @@ def test_liveliness_appearing_and_going_is_recorded(peers, tmp_path: Path) -> No
                       (KEYS.alive_gateway, RecordKind.DEAD), (KEYS.alive_controller, RecordKind.DEAD)]
 
 
+def test_gateway_config_is_queried_when_the_gateway_appears(peers, tmp_path: Path) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "config.rbrec"
+    config = pack({"rig_id": "sim0", "contract_version": "v0", "dbc_sha256": "ab" * 32})
+    tare_queries: list[str] = []
+    with pub_session.declare_queryable(KEYS.config_gateway, lambda q: q.reply(KEYS.config_gateway, config)), \
+            pub_session.declare_queryable(KEYS.tare, lambda q: tare_queries.append(str(q.selector))), \
+            Recorder(rec_session, "sim0", path) as rec:
+        token = pub_session.liveliness().declare_token(KEYS.alive_gateway)
+        assert wait_for(lambda: rec.stats.config_replies == 1)
+        token.undeclare()
+        assert wait_for(lambda: rec.stats.liveliness_events == 2)
+        token = pub_session.liveliness().declare_token(KEYS.alive_gateway)  # a gateway restart
+        assert wait_for(lambda: rec.stats.config_replies == 2)
+        token.undeclare()
+    replies = [r for r in read_recording(path) if r.kind is RecordKind.REPLY]
+    assert [(r.key, r.payload) for r in replies] == [(KEYS.config_gateway, config)] * 2
+    assert tare_queries == [] and rec.stats.bad_payloads == 0
+
+
 def test_bad_payload_is_recorded_and_counted_not_fatal(peers, tmp_path: Path) -> None:
     rec_session, pub_session = peers
     path = tmp_path / "bad.rbrec"

@@ -42,6 +42,7 @@ class RecorderStats:
     missed_samples: int = 0  # reported by zenoh-ext sample-miss detection (advanced publishers)
     miss_events: int = 0
     liveliness_events: int = 0
+    config_replies: int = 0
     keys: dict[str, KeyStats] = field(default_factory=dict)  # gap accounting per key
 
     @property
@@ -57,7 +58,8 @@ class RecorderStats:
     def as_dict(self) -> dict[str, Any]:
         return {"records": self.records, "bytes": self.bytes, "bad_payloads": self.bad_payloads,
                 "missed_samples": self.missed_samples, "miss_events": self.miss_events,
-                "liveliness_events": self.liveliness_events, "gaps": self.gaps, "missed_seq": self.missed_seq,
+                "liveliness_events": self.liveliness_events, "config_replies": self.config_replies,
+                "gaps": self.gaps, "missed_seq": self.missed_seq,
                 "keys": {k: v.as_dict() for k, v in sorted(self.keys.items())}}
 
 
@@ -77,6 +79,11 @@ class RecorderConfig:
     history_samples: int = 1000
     #: Use zenoh-ext's AdvancedSubscriber (history, miss detection); False: a plain subscriber.
     advanced: bool = True
+    #: Query ``config/gateway`` (limits, DBC hash, versions) whenever ``alive/gateway`` appears
+    #: and record the reply, so a recording says which gateway configuration produced it.
+    query_config: bool = True
+    #: Timeout of that query, s.
+    query_timeout_s: float = 2.0
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -227,6 +234,29 @@ class Recorder:
         with self._lock:
             self.stats.liveliness_events += 1
             self._write_locked(Record(key, RecordKind.ALIVE if alive else RecordKind.DEAD, time.time()))
+        if alive and key == self.keys.alive_gateway and self.config.query_config:
+            self._query_config()
+
+    def _query_config(self) -> None:
+        try:
+            # Only this key: the rig's other queryables (``tare``) act on the rig.
+            self.session.get(self.keys.config_gateway, self.on_reply, timeout=self.config.query_timeout_s)
+        except zenoh.ZError as e:
+            logger.warning("query of %s failed: %s", self.keys.config_gateway, e)
+
+    def on_reply(self, reply: zenoh.Reply) -> None:
+        sample = reply.ok
+        if sample is None:
+            logger.warning("%s replied with an error: %r", self.keys.config_gateway,
+                           reply.err.payload.to_bytes() if reply.err is not None else None)
+            return
+        source, source_sn = sample_source(sample)
+        record = Record(str(sample.key_expr), RecordKind.REPLY, time.time(), sample.payload.to_bytes(),
+                        encoding=str(sample.encoding), timestamp=str(sample.timestamp) if sample.timestamp else None,
+                        source=source, source_sn=source_sn)
+        with self._lock:
+            self.stats.config_replies += 1
+            self._write_locked(record)
 
     def on_miss(self, miss: zenoh.ext.Miss) -> None:
         source = f"{miss.source.zid}/{miss.source.eid}"

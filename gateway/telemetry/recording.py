@@ -62,6 +62,7 @@ class RecordKind(StrEnum):
     ALIVE = "alive"  # a liveliness token appeared (key = the token's key)
     DEAD = "dead"  # a liveliness token disappeared
     MISS = "miss"  # zenoh-ext reported missed samples (payload = msgpack {"nb", "source"})
+    REPLY = "reply"  # a reply to the recorder's own query of ``config/gateway``
     END = "end"  # the recorder stopped cleanly (payload = msgpack summary of its stats)
 
 
