@@ -117,3 +117,18 @@ def test_as_of_track_keeps_out_of_order_rows_sorted() -> None:
     track.add(2.0, {"a": 2})
     assert track.at(0.5) is None
     assert [track.at(t)["a"] for t in (1.0, 2.5, 3.0, 99.0)] == [1, 2, 3, 3]
+
+
+def test_controller_flat_state_columns(tmp_path: Path) -> None:
+    """The flat map controller.loop publishes: grad_* kept, the rest prefixed ctl_, None empty."""
+    state = {"phase": "es", "reason": "", "wob0_kg": 24.0, "rpm0": 200.0, "wob_sp_kg": 25.0, "rpm_sp": 200.0,
+             "rop_m_h": None, "mse_mpa": None, "objective": 1.5, "grad_wob": 0.01, "grad_rpm": None,
+             "grad_torque_wob": 0.14, "torque_avg_nm": 3.3, "reactive_active": True, "halts": 0}
+    src = write(tmp_path / "c.rbrec", [ctl(0, 0.0, **state), meas(0, 0.0)])
+    out = tmp_path / "c.csv"
+    assert export_csv(src, out) == 1
+    row = read_csv(out)[0]
+    assert row["grad_torque_wob"] == "0.14" and row["grad_wob"] == "0.01" and row["grad_rpm"] == ""
+    assert row["ctl_wob_sp_kg"] == "25.0" and row["ctl_reactive_active"] == "1" and row["ctl_halts"] == "0"
+    assert row["wob0_kg"] == "24.0" and row["rop_m_h"] == "" and row["phase"] == "es"
+    assert "ctl_seq" not in row and "ctl_wob0_kg" not in row
