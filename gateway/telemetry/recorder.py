@@ -48,19 +48,20 @@ class RecorderStats:
     @property
     def gaps(self) -> int:
         """Sequence-gap events over all keys."""
-        return sum(s.gaps for s in self.keys.values())
+        # list(): a snapshot taken under the GIL, so zenoh threads adding a key cannot break it.
+        return sum(s.gaps for s in list(self.keys.values()))
 
     @property
     def missed_seq(self) -> int:
         """Samples missing inside sequence gaps over all keys."""
-        return sum(s.missed for s in self.keys.values())
+        return sum(s.missed for s in list(self.keys.values()))
 
     def as_dict(self) -> dict[str, Any]:
         return {"records": self.records, "bytes": self.bytes, "bad_payloads": self.bad_payloads,
                 "missed_samples": self.missed_samples, "miss_events": self.miss_events,
                 "liveliness_events": self.liveliness_events, "config_replies": self.config_replies,
                 "gaps": self.gaps, "missed_seq": self.missed_seq,
-                "keys": {k: v.as_dict() for k, v in sorted(self.keys.items())}}
+                "keys": {k: v.as_dict() for k, v in sorted(list(self.keys.items()))}}
 
 
 @dataclass
