@@ -23,7 +23,7 @@ import zenoh
 from can.cli import add_bus_arguments, create_bus_from_namespace
 
 from gateway.config import GatewayConfig, load_config
-from gateway.errors import ConfigError, RigbusError
+from gateway.errors import ConfigError, LinkError, RigbusError
 from gateway.keys import validate_rig_id
 from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
 
@@ -92,7 +92,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     description = f"{args.interface or 'default'}:{args.channel or ''}"
 
     def bus_factory() -> can.BusABC:
-        return create_bus_from_namespace(args)
+        # python-can wraps a failed open (e.g. the python-can-remote server is down) in an
+        # argparse.ArgumentError; CanLink retries LinkErrors, anything else would kill its thread.
+        try:
+            return create_bus_from_namespace(args)
+        except argparse.ArgumentError as e:
+            cause = e.__cause__ or e
+            raise LinkError(f"cannot open CAN bus {description}: {type(cause).__name__}: {cause}") from e
 
     stop = threading.Event()
 

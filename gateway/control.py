@@ -335,7 +335,11 @@ class ControlCore:
         if self.on_bottom or (self.hoist_cmd is not None and self.hoist_cmd.mode is HoistMode.WOB):
             return {"ok": False, "error": "on bottom: lift off before taring", "tare_kg": self.tare_kg}
         old = self.tare_kg
-        self.tare_kg = hookload
-        self.wob_filter.reset((self.wob_filter.value or 0.0) - (hookload - old))
-        logger.warning("tare %.3f kg -> %.3f kg", old, hookload)
+        # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
+        # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
+        # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
+        filtered_wob = self.wob_filter.value
+        self.tare_kg = old + filtered_wob if filtered_wob is not None else hookload
+        self.wob_filter.reset((self.wob_filter.value or 0.0) - (self.tare_kg - old))
+        logger.warning("tare %.3f kg -> %.3f kg", old, self.tare_kg)
         return {"ok": True, "tare_kg": self.tare_kg, "previous_tare_kg": old, "t": self.rig_time_s}
