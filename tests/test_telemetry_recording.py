@@ -201,3 +201,22 @@ def test_parse_frame_round_trips(body: bytes) -> None:
     assert parse_frame(b"xx" + frame, 2) == (FrameStatus.OK, body, 2 + len(frame))
     for cut in range(len(frame)):
         assert parse_frame(frame[:cut], 0)[0] in (FrameStatus.TORN, FrameStatus.END)
+
+
+def test_a_file_growing_while_read_never_reports_negative_drops(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import gateway.telemetry.recording as recording
+
+    monkeypatch.setattr(recording, "READ_CHUNK_BYTES", 256)
+    path = tmp_path / "live.rbrec"
+    writer = RecordingWriter(path, HEADER)
+    writer.write(meas_record(0))
+    reader = recording.RecordingReader(path)
+    got = []
+    for i, record in enumerate(reader):
+        got.append(record)
+        if i < 5:
+            writer.write(meas_record(i + 1))  # the recorder keeps appending while we read
+    writer.close()
+    assert got == [meas_record(i) for i in range(6)]
+    assert reader.report.dropped_bytes == 0 and reader.report.valid_bytes == path.stat().st_size

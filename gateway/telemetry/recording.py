@@ -200,8 +200,11 @@ class RecordingReader:
     def __iter__(self) -> Iterator[Record]:
         report = self.report = ScanReport()
         with open(self.path, "rb") as f:
+            # A file still being written grows while it is read: count what was read too, so
+            # dropped_bytes never goes negative (and recover() never cuts a live tail short).
             report.file_bytes = os.fstat(f.fileno()).st_size
             buf = f.read(READ_CHUNK_BYTES)
+            read_bytes = len(buf)
             if len(buf) < len(FILE_MAGIC):
                 if FILE_MAGIC.startswith(buf):
                     report.status = FrameStatus.TORN if buf else FrameStatus.END
@@ -218,6 +221,8 @@ class RecordingReader:
                 if status is FrameStatus.TORN or status is FrameStatus.END:
                     more = f.read(READ_CHUNK_BYTES)
                     if more:
+                        read_bytes += len(more)
+                        report.file_bytes = max(report.file_bytes, read_bytes)
                         buf = buf[pos:] + more
                         base += pos
                         pos = 0
