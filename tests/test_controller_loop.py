@@ -1,0 +1,175 @@
+"""The controller loop against the real gateway and simulated rig (one virtual CAN bus, real Zenoh).
+
+The rig and the gateway (manual mode, ``tests/gateway_rig.py``) are stepped by the test; the
+controller loop runs in its own thread on a Zenoh session connected to the gateway's, exactly
+as the ``controller run`` process does. Each step waits (bounded) until the controller has
+handled the measurement, so rig time advances in lock step with it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from typing import Any
+
+import pytest
+import zenoh
+from gateway_rig import RigHarness
+
+from controller.loop import ControllerLoop, gateway_health, status_payload
+from controller.program import Phase, ProgramStatus
+from controller.runconfig import ControllerConfig, build_program
+from gateway.config import GatewayConfig, Timeouts
+from gateway.payload import ENCODING, telemetry
+
+
+class LoopRig:
+    """RigHarness + a ControllerLoop thread + a listener for ``state/controller``."""
+
+    #: Longest wall wait for the controller to handle one measurement, s.
+    STEP_WAIT_S = 0.05
+
+    def __init__(self) -> None:
+        # Generous rig-time timeouts: the test thread and the loop thread share one GIL.
+        cfg = replace(GatewayConfig(), timeouts=Timeouts(watchdog_s=2.0, command_ttl_s=1.0, future_tolerance_s=0.5))
+        self.rig = RigHarness(cfg, seed=3)
+        self.rig.gateway.core.tare_kg = 30.0  # the simulated frame weight, as the bench configures it
+        self.program = build_program(ControllerConfig())
+        self.loop = ControllerLoop(self.rig.client, self.rig.keys, self.program, state_hz=20.0, meas_timeout_s=2.0)
+        self.loop.GATEWAY_STATE_TIMEOUT_S = 1.0
+        self.states: list[dict[str, Any]] = []
+        self._sub = self.rig.client.declare_subscriber(self.rig.keys.state_controller, self._on_state)
+        self.result: ProgramStatus | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        self.states.append(telemetry(sample.payload.to_bytes()))
+
+    def _run(self) -> None:
+        self.result = self.loop.run(duration_s=120.0)
+
+    def step(self, n: int = 1) -> None:
+        for i in range(n):
+            seen = self.loop.stats.meas
+            self.rig.step()
+            if i % 20 == 0:
+                self.rig.gateway.publish_state()
+            deadline = time.monotonic() + self.STEP_WAIT_S
+            while self.loop.stats.meas == seen and time.monotonic() < deadline:
+                time.sleep(0.0002)
+            time.sleep(0.0002)  # let the loop publish its command before the gateway polls
+
+    def step_until(self, cond: Callable[[], bool], max_steps: int) -> None:
+        for _ in range(max_steps // 50):
+            if cond():
+                return
+            self.step(50)
+        raise AssertionError(f"condition not met in {max_steps} steps; phase {self.program.phase}")
+
+    def close(self) -> None:
+        self.loop.stop_event.set()
+        for _ in range(100):  # let a stop finish (a few steps of pull-off at most here)
+            if not self.thread.is_alive():
+                break
+            self.step(10)
+        self.thread.join(timeout=5.0)
+        self._sub.undeclare()
+        self.rig.close()
+
+
+@pytest.fixture
+def loop_rig() -> Iterator[LoopRig]:
+    lr = LoopRig()
+    try:
+        yield lr
+    finally:
+        lr.close()
+
+
+def test_drives_the_gateway_from_tare_to_drilling(loop_rig: LoopRig) -> None:
+    lr = loop_rig
+    lr.step_until(lambda: lr.program.phase is Phase.RAMP_WOB, max_steps=4000)
+    gw = lr.rig.gateway
+    assert gw.core.tare_kg != 30.0  # the controller re-zeroed the load cell through the queryable
+    assert lr.rig.state == "ACTIVE"
+    assert gw.health.commands_accepted["hoist"] > 100 and gw.health.commands_accepted["topdrive"] > 100
+    lr.step(200)
+    assert lr.rig.node.rig.state.on_bottom and lr.rig.node.rig.state.rpm_true > 150.0
+    state = lr.states[-1]
+    for key in ("t", "seq", "phase", "wob0_kg", "rpm0", "rop_m_h", "mse_mpa", "objective", "grad_wob",
+                "grad_torque_wob", "predictive_active", "reactive_active", "depth_m"):
+        assert key in state, key
+    assert state["phase"] == "ramp_wob" and state["wob0_kg"] == 15.0
+    # The controller follows rig time from meas: its state t is the gateway's rig time.
+    assert abs(state["t"] - lr.rig.t) < 2.0
+    replies = list(lr.rig.client.liveliness().get(lr.rig.keys.alive_controller, timeout=2.0))
+    assert any(r.ok is not None for r in replies)
+
+
+def test_estop_halts_without_commanding_and_reset_retags(loop_rig: LoopRig) -> None:
+    lr = loop_rig
+    lr.step_until(lambda: lr.program.phase is Phase.RAMP_RPM, max_steps=4000)
+    lr.rig.estop(True)
+    lr.step_until(lambda: lr.program.phase is Phase.HALTED, max_steps=200)
+    assert "ESTOP" in lr.program.status.reason
+    accepted = dict(lr.rig.gateway.health.commands_accepted)
+    rejected = sum(lr.rig.gateway.health.commands_rejected.values())
+    lr.step(100)
+    assert dict(lr.rig.gateway.health.commands_accepted) == accepted  # nothing new was accepted ...
+    assert sum(lr.rig.gateway.health.commands_rejected.values()) <= rejected + 4  # ... nor sent
+    lr.rig.estop(False)
+    lr.rig.reset()
+    lr.step_until(lambda: lr.program.phase in (Phase.TARE, Phase.TAG_BOTTOM), max_steps=2000)
+    assert lr.loop.stats.resumes == 1
+    assert lr.states[-1]["halts"] == 1
+
+
+def test_gateway_token_gone_halts_and_its_return_resumes(loop_rig: LoopRig) -> None:
+    lr = loop_rig
+    lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
+    gw = lr.rig.gateway
+    gw._token.undeclare()  # as if the gateway process vanished (its token goes with it)
+    lr.step_until(lambda: lr.program.phase is Phase.HALTED, max_steps=500)
+    assert lr.program.status.reason == "gateway liveliness token gone"
+    gw._token = lr.rig.gw_session.liveliness().declare_token(lr.rig.keys.alive_gateway)
+    lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
+    assert lr.loop.stats.resumes == 1
+
+
+def test_bad_meas_payloads_are_counted_and_dropped(loop_rig: LoopRig) -> None:
+    lr = loop_rig
+    lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
+    for data in (b"\xc1", b"\x93\x01\x02\x03", b"\x81\xa1t\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00"):
+        lr.rig.client.put(lr.rig.keys.meas, data, encoding=ENCODING)
+    lr.step(100)
+    assert lr.loop.stats.bad_payloads >= 3
+    assert lr.thread.is_alive() and lr.program.phase is not Phase.HALTED
+
+
+def test_stop_request_finishes_the_program(loop_rig: LoopRig) -> None:
+    lr = loop_rig
+    lr.step_until(lambda: lr.program.phase is Phase.RAMP_WOB, max_steps=4000)
+    lr.loop.stop_event.set()
+    lr.step_until(lambda: not lr.thread.is_alive(), max_steps=3000)
+    assert lr.result is not None and lr.result.phase is Phase.DONE
+    st = lr.rig.node.rig.state
+    assert not st.on_bottom and abs(st.rpm_true) < 2.0
+
+
+@pytest.mark.parametrize(
+    ("state", "healthy"),
+    [({"state": "IDLE"}, True), ({"state": "ACTIVE"}, True), ({"state": "SAFE_STOP"}, False),
+     ({"state": "ESTOP"}, False), ({"state": "LINK_LOST"}, False), ({}, False), ({"state": 3}, False),
+     ({"state": "ACTIVE", "estop": True}, False)],
+)
+def test_gateway_health(state: dict[str, Any], healthy: bool) -> None:
+    assert gateway_health(state)[0] is healthy
+
+
+def test_status_payload_has_no_non_finite_numbers() -> None:
+    payload = status_payload(ProgramStatus(), seq=1)
+    assert payload["objective"] is None and payload["phase"] == "wait_gateway"
+    assert all(not isinstance(v, float) or v == v for v in payload.values())
