@@ -154,7 +154,7 @@ def run_command(ns: argparse.Namespace) -> int:
     c = node.counters
     print(f"simrig: stopped at rig time {rig.t_s:.2f} s: {c.tx_frames} frames sent, {c.rx_commands} commands, "
           f"{c.bad_total} bad frames {dict(c.bad_frames)}, timeouts {dict(c.command_timeouts)}, "
-          f"{c.link_errors} link errors", flush=True)
+          f"{c.link_errors} link errors, {c.late_master_waits} waits for a late master", flush=True)
     return 0
 
 

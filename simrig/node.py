@@ -62,6 +62,7 @@ class NodeCounters:
     link_errors: int = 0
     bad_frames: Counter[str] = field(default_factory=Counter)  # by error class name
     command_timeouts: Counter[str] = field(default_factory=Counter)  # by drive
+    late_master_waits: int = 0  # run() held rig time for a late command (MIN_SILENCE_WALL_S)
 
     @property
     def bad_total(self) -> int:
@@ -77,6 +78,13 @@ class SimRigNode:
     COMMAND_TIMEOUT_S = 0.100
     #: Frames drained per step at most (bounds a step when the bus floods).
     MAX_RX_PER_STEP = 1000
+    #: In :meth:`run`, a command watchdog also needs this much *wall* time of silence to trip:
+    #: before a step that would trip one, run() keeps receiving with rig time standing still until
+    #: the command arrives or this long has passed since the last valid one. A master that meets
+    #: the real drive's 100 ms deadline in wall time never trips the watchdog, at any speed (at
+    #: --speed 10 the rig-time deadline alone is 10 ms of wall time, which a loaded machine's
+    #: scheduler misses now and then). At speed ≤ 1 it never waits. 0 disables; step() never waits.
+    MIN_SILENCE_WALL_S = 0.100
     #: Rig-time lag behind wall time × speed after which :meth:`run` re-bases instead of catching
     #: up, s. Small on purpose: a burst of back-to-back steps gives the master no chance to send,
     #: so at high speed a short hiccup of this process would otherwise trip the command watchdogs.
@@ -106,6 +114,7 @@ class SimRigNode:
             if s.minimum is not None and s.maximum is not None
         }
         self._last_cmd_t: dict[str, float | None] = {"HOIST_CMD": None, "TOPDRIVE_CMD": None}
+        self._last_cmd_wall = {"HOIST_CMD": 0.0, "TOPDRIVE_CMD": 0.0}
         self._reset_bit = {"HOIST_CMD": False, "TOPDRIVE_CMD": False}
         self._last_link_log_t = -float("inf")
 
@@ -173,6 +182,7 @@ class SimRigNode:
             rig.enable_pump(sig["enable"] >= 0.5)
             return
         self._last_cmd_t[name] = t
+        self._last_cmd_wall[name] = time.monotonic()
         reset = sig["reset"] >= 0.5
         rising = reset and not self._reset_bit[name]
         self._reset_bit[name] = reset
@@ -269,6 +279,8 @@ class SimRigNode:
         while limit is None or done < limit:
             if stop is not None and stop.is_set():
                 break
+            if self.MIN_SILENCE_WALL_S > 0.0 and self._await_late_commands(stop):
+                base = time.monotonic() - done * period  # rig time stood still: no catching up
             self.step()
             done += 1
             delay = base + done * period - time.monotonic()
@@ -282,3 +294,24 @@ class SimRigNode:
                     base = time.monotonic() - done * period
                 time.sleep(0)  # let other threads (an in-process CAN server) deliver commands
         return done
+
+    def _await_late_commands(self, stop: threading.Event | None) -> bool:
+        """Hold rig time while a watchdog would trip on less than MIN_SILENCE_WALL_S of wall silence.
+
+        Returns whether it waited. Bounded by MIN_SILENCE_WALL_S (1 ms polls).
+        """
+        waited = False
+        for _ in range(int(self.MIN_SILENCE_WALL_S / 0.001) + 2):
+            t = self.rig.t_s
+            now = time.monotonic()
+            late = any(last is not None and t - last > self.COMMAND_TIMEOUT_S + 1e-9
+                       and now - self._last_cmd_wall[name] < self.MIN_SILENCE_WALL_S
+                       for name, last in self._last_cmd_t.items())
+            if not late or (stop is not None and stop.is_set()):
+                break
+            if not waited:
+                self.counters.late_master_waits += 1
+                waited = True
+            self._receive(t)
+            time.sleep(0.001)
+        return waited

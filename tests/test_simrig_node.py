@@ -267,3 +267,35 @@ def test_run_stops_on_event_from_another_thread(can_channel: str) -> None:
 def test_speed_must_be_positive(can_channel: str) -> None:
     with can.Bus(interface="virtual", channel=can_channel) as bus, pytest.raises(ConfigError, match="speed"):
         SimRigNode(bus, LabRig(), speed=0.0)
+
+
+def test_run_holds_rig_time_for_a_late_master_but_trips_on_a_silent_one(can_channel: str) -> None:
+    with can.Bus(interface="virtual", channel=can_channel) as node_bus, \
+            can.Bus(interface="virtual", channel=can_channel) as master_bus:
+        node = SimRigNode(node_bus, LabRig(rng=0), speed=100.0)  # 100 ms rig = 1 ms wall
+        master = Master(master_bus)
+        stop = threading.Event()
+        runner = threading.Thread(target=node.run, kwargs={"duration_s": 600.0, "stop": stop}, daemon=True)
+        master.hoist(0.0)
+        master.topdrive(0.0)
+        runner.start()
+        try:
+            wall_start = time.monotonic()
+            for _ in range(15):  # a master that only manages one command per 30 ms of wall time
+                master.hoist(0.0)
+                master.topdrive(0.0)
+                silent_since = time.monotonic()
+                stop.wait(0.03)
+            wall = time.monotonic() - wall_start
+            assert node.counters.command_timeouts == Counter()
+            assert node.counters.late_master_waits > 0
+            assert node.rig_time_s < 0.2 * wall * node.speed  # rig time was held, not run at 100x
+            for _ in range(400):
+                if sum(node.counters.command_timeouts.values()) == 2:
+                    break
+                stop.wait(0.005)
+            assert node.counters.command_timeouts == Counter({"HOIST_CMD": 1, "TOPDRIVE_CMD": 1})
+            assert time.monotonic() - silent_since >= 0.09  # at least the real drive's 100 ms of wall time
+        finally:
+            stop.set()
+            runner.join(timeout=10)
