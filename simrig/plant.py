@@ -42,6 +42,13 @@ from simrig.labconfig import LabRigConfig, LabRigState
 __all__ = ["LabRig", "LabRigConfig", "LabRigState"]
 
 
+def _finite(what: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{what} must be finite, got {value}")  # NaN would poison the state for good
+    return value
+
+
 class LabRig:
     """The lab rig plant. Set inputs, call :meth:`step`, read :attr:`state`."""
 
@@ -91,15 +98,15 @@ class LabRig:
     # --- inputs ------------------------------------------------------------------------------
     def set_hoist_velocity(self, m_s: float) -> None:
         """Hoist velocity setpoint, m/s, positive down (clamped to ``hoist_max_m_s``)."""
-        self._v_sp = m_s
+        self._v_sp = _finite("hoist velocity setpoint", m_s)
 
     def set_rpm(self, rpm: float) -> None:
         """Top-drive speed setpoint, rpm."""
-        self._rpm_sp = rpm
+        self._rpm_sp = _finite("rpm setpoint", rpm)
 
     def set_flow(self, lpm: float) -> None:
         """Pump flow setpoint, l/min."""
-        self._flow_sp = max(lpm, 0.0)
+        self._flow_sp = max(_finite("flow setpoint", lpm), 0.0)
 
     def enable_hoist(self, enabled: bool) -> None:
         self._hoist_enable = bool(enabled)

@@ -356,3 +356,9 @@ def test_bad_config_and_dt_rejected() -> None:
         LabRigConfig(pilot_depth_m=0.6)
     with pytest.raises(ConfigError, match="dt_s"):
         LabRig().step(0.0)
+    rig = LabRig()
+    for setter in (rig.set_hoist_velocity, rig.set_rpm, rig.set_flow):
+        with pytest.raises(ConfigError, match="must be finite"):
+            setter(float("nan"))
+    run(rig, 0.1)
+    assert rig.state.hoist_vel_m_s == 0.0 and math.isfinite(rig.state.block_pos_m)
