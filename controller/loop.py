@@ -67,10 +67,14 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
-    """The flat ``state/controller`` map (None where a value is undefined, e.g. MSE at ROP 0)."""
+def status_payload(status: ProgramStatus, seq: int, static: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The flat ``state/controller`` map (None where a value is undefined, e.g. MSE at ROP 0).
+
+    ``static`` adds fixed fields of the run (seeker kind, preset, torque limit).
+    """
     rep = status.seeker
     return {
+        **(static or {}),
         "t": status.t,
         "seq": seq,
         "phase": status.phase.value,
@@ -79,6 +83,9 @@ def status_payload(status: ProgramStatus, seq: int) -> dict[str, Any]:
         "rpm0": status.rpm0,
         "wob_sp_kg": status.wob_sp_kg,
         "rpm_sp": status.rpm_sp,
+        "wob_kg": status.wob_kg,
+        "rpm": status.rpm,
+        "torque_nm": status.torque_nm,
         "rop_m_h": _finite(status.rop_m_h),
         "mse_mpa": _finite(status.mse_mpa),
         "objective": _finite(rep.objective),
@@ -128,6 +135,7 @@ class ControllerLoop:
     def __init__(self, session: zenoh.Session, keys: RigKeys, program: DrillingProgram, *,
                  state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
                  exit_when_done: bool = False, max_resumes: int | None = None,
+                 static_state: dict[str, Any] | None = None,
                  on_status: Callable[[ProgramStatus], None] | None = None) -> None:
         self.session = session
         self.keys = keys
@@ -140,6 +148,7 @@ class ControllerLoop:
         self._exit_when_done = exit_when_done
         self._max_resumes = self.MAX_RESUMES if max_resumes is None else max_resumes
         self._on_status = on_status
+        self._static = dict(static_state or {})
         self._events: queue.SimpleQueue[tuple[EventKind, Any]] = queue.SimpleQueue()
         self._gw_alive = False
         self._gw_healthy = False
@@ -337,7 +346,7 @@ class ControllerLoop:
 
     def _publish_state(self, pub: zenoh.Publisher) -> None:
         self._state_seq += 1
-        pub.put(pack(status_payload(self.program.status, self._state_seq)))
+        pub.put(pack(status_payload(self.program.status, self._state_seq, self._static)))
         self.stats.states_sent += 1
         if self._on_status is not None:
             self._on_status(self.program.status)

@@ -139,6 +139,9 @@ class ProgramStatus:
     rpm_sp: float = 0.0
     rop_m_h: float = 0.0
     mse_mpa: float = 0.0
+    wob_kg: float = 0.0  # last measurement: filtered WOB, kg
+    rpm: float = 0.0  # last measurement: RPM
+    torque_nm: float = 0.0  # last measurement: torque, N.m
     depth_m: float = 0.0  # block below the first tag point now, m
     max_depth_m: float = 0.0  # deepest block position below the tag point so far, m
     tag_pos_m: float | None = None
@@ -249,7 +252,8 @@ class DrillingProgram:
     def step(self, meas: Measurement, dt_s: float) -> Commands:
         """Advance by one measurement; ``dt_s`` is the rig time since the previous one."""
         self._t = meas.t
-        self.status.t = meas.t
+        st = self.status
+        st.t, st.wob_kg, st.rpm, st.torque_nm = meas.t, meas.wob_filt_kg, meas.rpm, meas.torque_nm
         # The filter's height axis points up (h falls while drilling); block_pos_m grows downward.
         self._rop_m_h = self._rop.update(-meas.block_pos_m, dt_s) if dt_s > 0.0 else self._rop_m_h
         self.status.rop_m_h = self._rop_m_h

@@ -86,7 +86,8 @@ def run_command(args: argparse.Namespace) -> int:
     with zenoh.open(zenoh_config(args, cfg)) as session:
         loop = ControllerLoop(session, RigKeys(cfg.rig_id), program, state_hz=cfg.loop.state_hz,
                               meas_timeout_s=cfg.loop.meas_timeout_s, tare_timeout_s=cfg.loop.tare_timeout_s,
-                              exit_when_done=cfg.loop.exit_when_done, max_resumes=cfg.loop.max_resumes)
+                              exit_when_done=cfg.loop.exit_when_done, max_resumes=cfg.loop.max_resumes,
+                              static_state=static_state(cfg))
         restore = _install_stop_handlers(loop.stop_event)
         try:
             status = loop.run(duration_s=args.duration)
@@ -95,6 +96,13 @@ def run_command(args: argparse.Namespace) -> int:
     logger.warning("controller finished in %s (%s), WOB0 %.2f kg, halts %d", status.phase.name, status.reason,
                    status.wob0_kg, status.halts)
     return 0 if status.phase is Phase.DONE else EXIT_NOT_DONE
+
+
+def static_state(cfg: ControllerConfig) -> dict[str, Any]:
+    """Fixed ``state/controller`` fields of this run (the plots draw the torque limit)."""
+    s = cfg.seeker
+    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": s.resolved_torque_limit_nm,
+            "target_depth_m": cfg.program.target_depth_m}
 
 
 def _install_stop_handlers(stop: threading.Event) -> Any:

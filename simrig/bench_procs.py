@@ -65,7 +65,6 @@ class ProcessSet:
         self.out = out
         self.children: dict[str, Child] = {}
         self._lock = threading.Lock()
-        self._meas: dict[str, Any] = {}
         self._ctl: dict[str, Any] = {}
 
     # --- starting ---------------------------------------------------------------------------
@@ -111,7 +110,8 @@ class ProcessSet:
         with zenoh.open(conf) as session:
             alive = threading.Event()
             subs = [
-                session.declare_subscriber(self.keys.meas, self._on_meas),
+                # state/controller carries the last measurement too: the bench need not take
+                # every meas sample (500/s at 10x) just for a progress line.
                 session.declare_subscriber(self.keys.state_controller, self._on_ctl),
                 session.liveliness().declare_subscriber(self.keys.alive_gateway, lambda s: alive.set(),
                                                         history=True),
@@ -128,14 +128,6 @@ class ProcessSet:
                     sub.undeclare()
 
     # --- watching ---------------------------------------------------------------------------
-    def _on_meas(self, sample: zenoh.Sample) -> None:
-        try:
-            obj = telemetry(sample.payload.to_bytes())
-        except PayloadError:
-            return
-        with self._lock:
-            self._meas = obj
-
     def _on_ctl(self, sample: zenoh.Sample) -> None:
         try:
             obj = telemetry(sample.payload.to_bytes())
@@ -162,7 +154,7 @@ class ProcessSet:
                     return faults
             now = time.monotonic()
             with self._lock:
-                t = self._meas.get("t")
+                t = self._ctl.get("t")
             if isinstance(t, (int, float)) and t_start is None:
                 t_start = float(t)
             over = t_start is not None and isinstance(t, (int, float)) and t - t_start >= duration_s
@@ -180,14 +172,14 @@ class ProcessSet:
     def progress(self) -> None:
         """Write the one-line status (``\\r``, no newline)."""
         with self._lock:
-            m, c = dict(self._meas), dict(self._ctl)
+            m = c = dict(self._ctl)
 
         def f(obj: dict[str, Any], key: str, fmt: str, scale: float = 1.0) -> str:
             v = obj.get(key)
             return format(v * scale, fmt) if isinstance(v, (int, float)) and not isinstance(v, bool) else "-"
 
         line = (f"t {f(m, 't', '7.1f')} s | depth {f(c, 'depth_m', '6.3f')} m | {str(c.get('phase', '-')):13s} | "
-                f"WOB {f(m, 'wob_filt_kg', '5.1f')} kg | WOB0 {f(c, 'wob0_kg', '5.2f')} kg | "
+                f"WOB {f(m, 'wob_kg', '5.1f')} kg | WOB0 {f(c, 'wob0_kg', '5.2f')} kg | "
                 f"RPM {f(m, 'rpm', '5.0f')} | ROP {f(c, 'rop_m_h', '5.2f', CM_MIN_PER_M_H)} cm/min | "
                 f"T {f(m, 'torque_nm', '4.2f')} N.m")
         self.out.write("\r" + line)
