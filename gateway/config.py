@@ -48,7 +48,8 @@ class AutodrillerConfig:
 class Timeouts:
     """Staleness rules, all in rig seconds."""
 
-    watchdog_s: float = 0.5  # no accepted hoist command for this long -> safe stop
+    watchdog_s: float = 0.5  # no accepted hoist command for this long -> safe stop (hoist stopped by then)
+    watchdog_margin_s: float = 0.04  # trip this much early: one cycle to send + one drive step to stop
     status_timeout_s: float = 0.1  # a drive status frame older than this -> safe stop
     command_ttl_s: float = 0.25  # a command whose t is older than this is stale
     future_tolerance_s: float = 0.1  # a command whose t is this far ahead of rig time is rejected
@@ -116,6 +117,8 @@ class GatewayConfig:
             raise ConfigError(f"limits.travel_min_m ({lim.travel_min_m}) must be < travel_max_m ({lim.travel_max_m})")
         if self.publish.state_hz < 2.0:
             raise ConfigError(f"publish.state_hz must be >= 2 (contract), got {self.publish.state_hz}")
+        if self.timeouts.watchdog_margin_s >= self.timeouts.watchdog_s:
+            raise ConfigError("timeouts.watchdog_margin_s must be smaller than timeouts.watchdog_s")
         if self.timeouts.command_ttl_s > self.timeouts.watchdog_s:
             raise ConfigError("timeouts.command_ttl_s must not exceed timeouts.watchdog_s")
 

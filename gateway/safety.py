@@ -7,7 +7,7 @@ what each axis may do. No clock, no I/O.
 States (:class:`GatewayState`) and transitions::
 
     IDLE      --accepted hoist command-->                 ACTIVE
-    ACTIVE    --no hoist command for watchdog_s-->        SAFE_STOP  (reason "watchdog")
+    ACTIVE    --no hoist command for watchdog_s - margin--> SAFE_STOP (reason "watchdog")
     IDLE/ACTIVE --status frame older than status_timeout_s / drive fault--> SAFE_STOP
     any       --CAN link lost-->                          LINK_LOST  (nothing can be sent)
     LINK_LOST --link back-->                              SAFE_STOP  (reason "link_lost")
@@ -15,7 +15,7 @@ States (:class:`GatewayState`) and transitions::
     any       --cmd/estop active or interlock estop-->    ESTOP      (latched)
     ESTOP     --cmd/reset with the interlock released-->  IDLE
 
-Safe stop sequence (:class:`SafeStopPhase`): HALT (hoist velocity 0 for ``halt_s``), LIFT_OFF
+Safe stop sequence (:class:`SafeStopPhase`): HALT (hoist quick stop for ``halt_s``), LIFT_OFF
 (hoist up at ``liftoff_speed_m_s`` until the filtered WOB is below ``wob_threshold_kg``, then
 ``clearance_m`` further; stops at the upper travel limit or after ``max_liftoff_s``), SPIN_DOWN
 (top drive ramps to 0), DONE. Without fresh load-cell/hoist data it halts rather than lifts blind.
@@ -189,7 +189,9 @@ class SafetySupervisor:
             self._enter(GatewayState.SAFE_STOP, now, list(self.conditions))
         elif self.state is GatewayState.ACTIVE:
             age = inp.hoist_cmd_age_s
-            if age is None or age > self.cfg.timeouts.watchdog_s:
+            to = self.cfg.timeouts
+            # Trip early by the margin so the hoist has actually stopped when watchdog_s is up.
+            if age is None or age > to.watchdog_s - to.watchdog_margin_s:
                 self._enter(GatewayState.SAFE_STOP, now, ["watchdog"])
         if self.state is GatewayState.SAFE_STOP:
             self._advance_safe_stop(inp)
@@ -237,7 +239,9 @@ class SafetySupervisor:
         elif st is GatewayState.IDLE:
             hoist, td = HoistAction.HOLD, TopdriveAction.HOLD_ZERO
         elif st is GatewayState.SAFE_STOP:
-            hoist = HoistAction.LIFT if self.phase is SafeStopPhase.LIFT_OFF else HoistAction.HOLD
+            # HALT is a quick stop: the drive stops within one step instead of ramping its velocity loop.
+            hoist = {SafeStopPhase.LIFT_OFF: HoistAction.LIFT, SafeStopPhase.HALT: HoistAction.QUICK_STOP}.get(
+                self.phase, HoistAction.HOLD)
             td = (TopdriveAction.SPIN_DOWN if self.phase in (SafeStopPhase.SPIN_DOWN, SafeStopPhase.DONE)
                   or any(c.startswith(("status_timeout:TOPDRIVE", "topdrive_fault")) for c in self.conditions)
                   else TopdriveAction.KEEP)

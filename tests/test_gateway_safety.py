@@ -38,11 +38,12 @@ def test_idle_holds_and_first_command_activates() -> None:
     assert sup.on_hoist_command(0.0) and sup.step(inputs(0.02)).hoist is HoistAction.FOLLOW
 
 
-def test_watchdog_trips_exactly_after_timeout_in_rig_time() -> None:
+def test_watchdog_trips_early_by_the_margin_in_rig_time() -> None:
     sup = active()
-    assert sup.step(inputs(CFG.timeouts.watchdog_s - 0.01)).state is GatewayState.ACTIVE
-    d = sup.step(inputs(CFG.timeouts.watchdog_s + 0.01))
-    assert d.state is GatewayState.SAFE_STOP and d.reasons == ("watchdog",) and d.hoist is HoistAction.HOLD
+    trip_s = CFG.timeouts.watchdog_s - CFG.timeouts.watchdog_margin_s
+    assert sup.step(inputs(trip_s - 0.01)).state is GatewayState.ACTIVE
+    d = sup.step(inputs(trip_s + 0.01))
+    assert d.state is GatewayState.SAFE_STOP and d.reasons == ("watchdog",) and d.hoist is HoistAction.QUICK_STOP
 
 
 def test_safe_stop_sequence_halt_lift_clearance_spin_down_idle() -> None:
@@ -81,7 +82,7 @@ def test_lift_off_never_blind_and_stops_at_the_upper_limit() -> None:
     sup.step(inputs(0.6))
     stale = dict(FRESH, LOADCELL=1.0)
     d = sup.step(inputs(0.8, status_ages_s=stale))
-    assert d.state is GatewayState.SAFE_STOP and d.hoist is HoistAction.HOLD
+    assert d.state is GatewayState.SAFE_STOP and d.phase is SafeStopPhase.HALT and d.hoist is HoistAction.QUICK_STOP
     assert "status_timeout:LOADCELL" in d.reasons
     sup2 = active()
     sup2.step(inputs(0.6))
