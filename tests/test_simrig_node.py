@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import threading
 import time
+import uuid
 from collections import Counter, defaultdict
 from collections.abc import Iterator
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gateway.codec import DecodedFrame, RigCodec, TxCounter, crc8_sae_j1850
 from gateway.errors import ConfigError
@@ -299,3 +302,23 @@ def test_run_holds_rig_time_for_a_late_master_but_trips_on_a_silent_one(can_chan
         finally:
             stop.set()
             runner.join(timeout=10)
+
+
+@settings(max_examples=150, deadline=None)
+@given(frames=st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8), st.booleans()),
+                       min_size=1, max_size=20))
+def test_garbage_frames_never_crash_the_node_or_move_the_rig(frames: list[tuple[int, bytes, bool]]) -> None:
+    channel = f"rigbus-test-{uuid.uuid4().hex[:12]}"
+    with can.Bus(interface="virtual", channel=channel) as node_bus, \
+            can.Bus(interface="virtual", channel=channel) as master_bus:
+        node = SimRigNode(node_bus, LabRig(LabRigConfig(initial_block_pos_m=0.5), rng=0))
+        for frame_id, data, extended in frames:
+            master_bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended,
+                                        check=True))
+        for _ in range(3):
+            node.step()
+        c = node.counters
+        assert c.rx_frames == len(frames) == c.bad_total + c.rx_foreign + c.rx_commands
+        if c.rx_commands == 0:  # nothing passed the codec: nothing may move
+            s = node.rig.state
+            assert s.block_pos_true_m == 0.5 and s.rpm_true == 0.0 and s.flow_lpm == 0.0

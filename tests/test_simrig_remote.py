@@ -33,8 +33,9 @@ import pytest
 from crccheck.crc import Crc8SaeJ1850
 
 from gateway.codec import default_dbc_path
+from gateway.errors import ConfigError
 from simrig.bitrock import CM_MIN_TO_M_S, M_S_TO_CM_MIN
-from simrig.canserver import start_can_server
+from simrig.canserver import parse_host_port, start_can_server
 from simrig.drive import DriveState, HoistFault, TopdriveFault
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
@@ -265,3 +266,31 @@ def test_node_survives_the_death_of_its_remote_server() -> None:
         if server.poll() is None:
             server.kill()
             server.wait(timeout=10)
+
+
+@pytest.mark.parametrize(("text", "expected"), [("127.0.0.1:0", ("127.0.0.1", 0)), (":7000", ("127.0.0.1", 7000)),
+                                                ("7001", ("127.0.0.1", 7001)), ("[::1]:7002", ("::1", 7002))])
+def test_parse_host_port(text: str, expected: tuple[str, int]) -> None:
+    assert parse_host_port(text) == expected
+
+
+@pytest.mark.parametrize("text", ["127.0.0.1:x", "127.0.0.1:70000", "host:"])
+def test_parse_host_port_rejects_bad_ports(text: str) -> None:
+    with pytest.raises(ConfigError, match="(?i)port"):
+        parse_host_port(text)
+
+
+def test_can_server_binds_loopback_and_relays_both_ways() -> None:
+    with start_can_server() as server:
+        assert re.fullmatch(r"ws://127\.0\.0\.1:\d+/", server.url) and server.port > 0
+        with can.Bus(interface="virtual", channel=server.channel) as local, \
+                can.Bus(interface="remote", channel=server.url) as remote:
+            local.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
+            got = remote.recv(timeout=5.0)
+            assert got is not None and got.arbitration_id == 0x123 and bytes(got.data) == b"\x01\x02"
+            remote.send(can.Message(arbitration_id=0x321, data=b"\x03", is_extended_id=False))
+            back = local.recv(timeout=5.0)
+            assert back is not None and back.arbitration_id == 0x321
+    server.stop()  # idempotent
+    with pytest.raises(OSError), socket.create_connection(("127.0.0.1", server.port), timeout=1.0):
+        pass
