@@ -26,8 +26,10 @@ from pathlib import Path
 from gateway.payload import ENCODING, Measurement, get_seq, pack, telemetry
 from gateway.telemetry.export import export_csv
 from gateway.telemetry.plot import plot_recording
-from gateway.telemetry.recording import Record, RecordingHeader, RecordingWriter, RecordKind, read_recording
+from gateway.telemetry.reader import read_recording
+from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
 from gateway.telemetry.sequence import SequenceTracker
+from gateway.telemetry.writer import RecordingWriter
 
 MEAS_HZ, CTL_HZ, GW_HZ = 50, 10, 2
 

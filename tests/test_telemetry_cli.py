@@ -20,7 +20,9 @@ import zenoh
 from gateway.keys import RigKeys
 from gateway.payload import ENCODING, Measurement, pack
 from gateway.telemetry.cli import main
-from gateway.telemetry.recording import RecordingHeader, RecordingWriter, RecordKind, read_recording, scan_recording
+from gateway.telemetry.reader import read_recording, scan_recording
+from gateway.telemetry.recording import RecordingHeader, RecordKind
+from gateway.telemetry.writer import RecordingWriter
 
 KEYS = RigKeys("sim0")
 WAIT_S = 20.0

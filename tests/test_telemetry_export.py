@@ -8,8 +8,9 @@ from typing import Any
 
 from gateway.payload import Measurement, pack
 from gateway.telemetry.export import MEAS_COLUMNS, export_csv
-from gateway.telemetry.recording import Record, RecordingHeader, RecordingWriter, RecordKind
+from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
 from gateway.telemetry.tables import AsOfTrack, flatten_controller
+from gateway.telemetry.writer import RecordingWriter
 
 HEADER = RecordingHeader(rig_id="sim0", created_wall_s=0.0)
 

@@ -10,7 +10,8 @@ import pytest
 
 from gateway.payload import Measurement, pack
 from gateway.telemetry.plot import DPI, FIGSIZE_IN, block_rop_m_h, load_series, plot_recording
-from gateway.telemetry.recording import Record, RecordingHeader, RecordingWriter, RecordKind
+from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
+from gateway.telemetry.writer import RecordingWriter
 
 DT_S = 0.02
 

@@ -16,8 +16,9 @@ import zenoh.ext
 
 from gateway.keys import RigKeys
 from gateway.payload import ENCODING, Measurement, pack
+from gateway.telemetry.reader import read_recording, scan_recording
 from gateway.telemetry.recorder import Recorder, RecorderConfig
-from gateway.telemetry.recording import RecordKind, read_recording, scan_recording
+from gateway.telemetry.recording import RecordKind
 from gateway.zenoh_args import make_config
 
 KEYS = RigKeys("sim0")

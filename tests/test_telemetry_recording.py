@@ -9,20 +9,19 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gateway.payload import Measurement
+from gateway.telemetry import reader as reader_module
+from gateway.telemetry.reader import RecordingReader, read_recording, recover, scan_recording
 from gateway.telemetry.recording import (
     FILE_MAGIC,
     FrameStatus,
     Record,
     RecordingError,
     RecordingHeader,
-    RecordingWriter,
     RecordKind,
     encode_frame,
     parse_frame,
-    read_recording,
-    recover,
-    scan_recording,
 )
+from gateway.telemetry.writer import RecordingWriter
 
 HEADER = RecordingHeader(rig_id="sim0", created_wall_s=1000.0, meta={"test": True})
 
@@ -173,9 +172,7 @@ def test_fsync_every_counts_records(tmp_path: Path) -> None:
 
 
 def test_large_file_crosses_read_chunks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import gateway.telemetry.recording as recording
-
-    monkeypatch.setattr(recording, "READ_CHUNK_BYTES", 64)  # frames straddle every chunk boundary
+    monkeypatch.setattr(reader_module, "READ_CHUNK_BYTES", 64)  # frames straddle every chunk boundary
     records = [meas_record(i) for i in range(50)]
     path = tmp_path / "big.rbrec"
     write_file(path, records)
@@ -205,13 +202,11 @@ def test_parse_frame_round_trips(body: bytes) -> None:
 
 def test_a_file_growing_while_read_never_reports_negative_drops(tmp_path: Path,
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    import gateway.telemetry.recording as recording
-
-    monkeypatch.setattr(recording, "READ_CHUNK_BYTES", 256)
+    monkeypatch.setattr(reader_module, "READ_CHUNK_BYTES", 256)
     path = tmp_path / "live.rbrec"
     writer = RecordingWriter(path, HEADER)
     writer.write(meas_record(0))
-    reader = recording.RecordingReader(path)
+    reader = RecordingReader(path)
     got = []
     for i, record in enumerate(reader):
         got.append(record)

@@ -12,20 +12,11 @@ Plotting imports matplotlib, so it is imported from :mod:`gateway.telemetry.plot
 """
 
 from gateway.telemetry.export import export_csv
+from gateway.telemetry.reader import RecordingReader, ScanReport, read_recording, recover, scan_recording
 from gateway.telemetry.recorder import Recorder, RecorderConfig, RecorderStats
-from gateway.telemetry.recording import (
-    Record,
-    RecordingError,
-    RecordingHeader,
-    RecordingReader,
-    RecordingWriter,
-    RecordKind,
-    ScanReport,
-    read_recording,
-    recover,
-    scan_recording,
-)
+from gateway.telemetry.recording import Record, RecordingError, RecordingHeader, RecordKind
 from gateway.telemetry.sequence import KeyStats, SequenceTracker
+from gateway.telemetry.writer import RecordingWriter
 
 
 def plot_recording(path: str, png_path: str) -> int:

@@ -94,7 +94,7 @@ def cmd_plot(ns: argparse.Namespace) -> int:
 
 
 def cmd_info(ns: argparse.Namespace) -> int:
-    from gateway.telemetry.recording import recover, scan_recording
+    from gateway.telemetry.reader import recover, scan_recording
 
     report = recover(ns.input) if ns.recover else scan_recording(ns.input)
     print(json.dumps({

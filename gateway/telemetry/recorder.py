@@ -24,8 +24,9 @@ import zenoh.ext
 from gateway.errors import PayloadError
 from gateway.keys import RigKeys
 from gateway.payload import get_seq, telemetry
-from gateway.telemetry.recording import Record, RecordingHeader, RecordingWriter, RecordKind, summary_payload
+from gateway.telemetry.recording import Record, RecordingHeader, RecordKind, summary_payload
 from gateway.telemetry.sequence import KeyStats, SeqEvent, SequenceTracker
+from gateway.telemetry.writer import RecordingWriter
 
 logger = logging.getLogger(__name__)
 #: Per-sample log level, below DEBUG (python-can's RECV_LOGGING_LEVEL idea).

@@ -32,7 +32,8 @@ from typing import Any
 from gateway.errors import ConfigError, PayloadError
 from gateway.keys import parse_key
 from gateway.payload import get_number, telemetry
-from gateway.telemetry.recording import Record, RecordingReader, RecordKind
+from gateway.telemetry.reader import RecordingReader
+from gateway.telemetry.recording import Record, RecordKind
 
 logger = logging.getLogger(__name__)
 
