@@ -72,7 +72,8 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
                              "machine cannot keep up); carried in RIG_CLOCK")
     _add_rig_arguments(parser)
     parser.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS",
-                        help="stop after this much rig time (default: run until Ctrl-C / SIGTERM)")
+                        help="stop after this much rig time (default: run until Ctrl-C / SIGTERM). "
+                             "SIGUSR1 presses the rig's e-stop, SIGUSR2 releases it")
     parser.set_defaults(func=run_command)
 
 
@@ -139,9 +140,12 @@ def run_command(ns: argparse.Namespace) -> int:
             raise ConfigError(f"Cannot open the CAN bus ({type(cause).__name__}: {cause}); give "
                               "--interface/--channel (or a python-can config file) or --serve-can HOST:PORT") from e
     stop = threading.Event()
+    node = SimRigNode(bus, rig, speed=ns.speed)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    node = SimRigNode(bus, rig, speed=ns.speed)
+        # the rig's e-stop button: SIGUSR1 presses it, SIGUSR2 releases it (drives then need a reset)
+        signal.signal(signal.SIGUSR1, lambda *_: node.press_estop())
+        signal.signal(signal.SIGUSR2, lambda *_: node.release_estop())
     logger.info("simrig on %s: formation %s, speed %g, seed %d", bus.channel_info, ns.formation, ns.speed, ns.seed)
     try:
         node.run(duration_s=ns.duration, stop=stop)

@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
@@ -294,3 +294,27 @@ def test_can_server_binds_loopback_and_relays_both_ways() -> None:
     server.stop()  # idempotent
     with pytest.raises(OSError), socket.create_connection(("127.0.0.1", server.port), timeout=1.0):
         pass
+
+
+def test_sigusr1_presses_and_sigusr2_releases_the_estop(simrig_process: subprocess.Popen[str]) -> None:
+    url = read_line_matching(simrig_process, URL_RE)
+    with can.Bus(interface="remote", channel=url) as bus:
+        m = RemoteMaster(bus)
+
+        def until(condition: Callable[[], bool], what: str) -> None:
+            for _ in range(100_000):
+                if m.tick() == "RIG_CLOCK":
+                    m.command(0.0, 0.0, recover=False)
+                if "INTERLOCKS" in m.latest and "HOIST_STATUS" in m.latest and condition():
+                    return
+            raise AssertionError(what)
+
+        until(lambda: m.latest["HOIST_STATUS"]["state"] == DriveState.ENABLED, "hoist enabled")
+        simrig_process.send_signal(signal.SIGUSR1)
+        until(lambda: m.latest["INTERLOCKS"]["estop"] == 1, "e-stop pressed")
+        until(lambda: m.latest["HOIST_STATUS"]["state"] == DriveState.ESTOP, "hoist in ESTOP")
+        simrig_process.send_signal(signal.SIGUSR2)
+        until(lambda: m.latest["INTERLOCKS"]["estop"] == 0, "e-stop released")
+        t_released = m.t
+        until(lambda: m.t > t_released + 0.5, "half a second later")
+        assert m.latest["HOIST_STATUS"]["state"] == DriveState.ESTOP  # until a reset
