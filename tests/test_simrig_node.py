@@ -322,3 +322,27 @@ def test_garbage_frames_never_crash_the_node_or_move_the_rig(frames: list[tuple[
         if c.rx_commands == 0:  # nothing passed the codec: nothing may move
             s = node.rig.state
             assert s.block_pos_true_m == 0.5 and s.rpm_true == 0.0 and s.flow_lpm == 0.0
+
+
+def test_same_seed_same_commands_same_frames() -> None:
+    def record(seed: int) -> list[tuple[int, bytes]]:
+        channel = f"rigbus-test-{uuid.uuid4().hex[:12]}"
+        with can.Bus(interface="virtual", channel=channel) as node_bus, \
+                can.Bus(interface="virtual", channel=channel) as master_bus:
+            node = SimRigNode(node_bus, LabRig(LabRigConfig(initial_block_pos_m=0.84), rng=seed))
+            master = Master(master_bus)
+            out = []
+            for i in range(300):
+                master.hoist(0.002 if i < 250 else 0.0)
+                master.topdrive(200.0)
+                node.step()
+                for _ in range(20):
+                    msg = master_bus.recv(timeout=0.0)
+                    if msg is None:
+                        break
+                    out.append((msg.arbitration_id, bytes(msg.data)))
+            return out
+
+    first = record(21)
+    assert len(first) == 300 * 5 + 60 and first == record(21)
+    assert first != record(22)
