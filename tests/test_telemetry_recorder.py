@@ -332,3 +332,17 @@ def test_stop_after_the_session_was_closed_still_closes_the_file(zenoh_config, t
         rec = Recorder(session, "sim0", path).start()
     rec.stop()  # session already closed by the with block
     assert scan_recording(path).clean_end
+
+
+def test_recorder_in_the_publishers_own_session(zenoh_config, tmp_path: Path) -> None:
+    """A bench may record from the gateway's session itself: local samples are recorded too."""
+    path = tmp_path / "local.rbrec"
+    with zenoh.open(zenoh_config()) as session, Recorder(session, "sim0", path) as rec:
+        zid = str(session.zid())
+        pub = session.declare_publisher(KEYS.meas, encoding=ENCODING)
+        for seq in range(20):
+            pub.put(meas_payload(seq))
+        assert wait_for(lambda: rec.stats.records >= 20)
+        pub.undeclare()
+    assert rec.stats.keys[KEYS.meas].samples == 20 and rec.stats.gaps == 0
+    assert {r.source for r in read_recording(path) if r.key == KEYS.meas} == {zid}
