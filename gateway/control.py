@@ -161,7 +161,9 @@ class ControlCore:
         if isinstance(cmd, HoistCommand):
             if cmd.mode is HoistMode.WOB and (self.hoist_cmd is None or self.hoist_cmd.mode is not HoistMode.WOB):
                 self.autodriller.reset(self.velocity_out_m_s)
-            self.hoist_cmd, self.hoist_cmd_time_s = cmd, t_now
+            # The watchdog counts from the command's own stamp (never later than now): a late
+            # command buys less time, so the stop still comes watchdog_s after the client sent it.
+            self.hoist_cmd, self.hoist_cmd_time_s = cmd, min(cmd.t, t_now)
             self.supervisor.on_hoist_command(t_now)
         elif isinstance(cmd, TopdriveCommand):
             self.rpm_target = cmd.rpm

@@ -1,0 +1,306 @@
+"""Cross-process: ``python -m gateway run`` against the simulated rig over python-can-remote.
+
+The client here knows only the Zenoh contract (keys, msgpack payloads): it holds 20 kg WOB at
+200 rpm in concrete A, watches ``meas`` at the 50 Hz rig rate, sends malformed commands, stops
+commanding (watchdog -> stop lowering, lift off) and exercises the e-stop latch. A second test
+kills the python-can-remote server under a running gateway and checks safe stop, reconnect and
+recovery. Everything binds 127.0.0.1, every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+import zenoh
+from gateway_rig import free_port
+
+from gateway.keys import RigKeys
+from gateway.payload import (
+    ENCODING,
+    EstopCommand,
+    HoistCommand,
+    HoistMode,
+    Measurement,
+    ResetCommand,
+    TopdriveCommand,
+    pack,
+    telemetry,
+)
+from gateway.zenoh_args import make_config
+from simrig.node import SimRigNode
+from simrig.plant import LabRig
+
+pytestmark = pytest.mark.slow
+PY = sys.executable
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    out = open(log, "wb")  # noqa: SIM115 - closed with the process
+    return subprocess.Popen([PY, *args], stdout=out, stderr=subprocess.STDOUT, env=ENV, cwd=str(log.parent))
+
+
+def stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def wait_port(port: int, timeout_s: float = 20.0) -> None:
+    import socket
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
+
+
+class Client:
+    """A contract-only rig client: subscribes meas/state, publishes commands stamped with rig time."""
+
+    def __init__(self, endpoint: str, rig_id: str = "sim0") -> None:
+        self.keys = RigKeys(rig_id)
+        self.session = zenoh.open(make_config(connect=[endpoint]))
+        self.meas: list[Measurement] = []
+        self.states: list[dict[str, Any]] = []
+        self.lock = threading.Lock()
+        self.subs = [self.session.declare_subscriber(self.keys.meas, self._on_meas),
+                     self.session.declare_subscriber(self.keys.state_gateway, self._on_state)]
+        self.seq = 0
+
+    def _on_meas(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.meas.append(Measurement.from_payload(sample.payload.to_bytes()))
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.states.append(telemetry(sample.payload.to_bytes()))
+
+    @property
+    def t(self) -> float:
+        return self.meas[-1].t if self.meas else 0.0
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def hoist(self, mode: HoistMode, value: float | None = None) -> None:
+        self.seq += 1
+        cmd = HoistCommand(mode, self.seq, self.t, wob_kg=value if mode is HoistMode.WOB else None,
+                           velocity_m_s=value if mode is HoistMode.VELOCITY else None)
+        self.put(self.keys.cmd_hoist, cmd.to_payload())
+
+    def topdrive(self, rpm: float) -> None:
+        self.seq += 1
+        self.put(self.keys.cmd_topdrive, TopdriveCommand(rpm, self.seq, self.t).to_payload())
+
+    def run_until(self, condition: Callable[[], bool], rig_s: float, every: Callable[[], None] | None = None,
+                  period_rig_s: float = 0.1) -> None:
+        """Call ``every`` each ``period_rig_s`` of rig time until ``condition`` (bounded by rig and wall time)."""
+        t_end = self.t + rig_s
+        wall_end = time.monotonic() + 60.0
+        next_t = self.t
+        while time.monotonic() < wall_end:
+            if condition():
+                return
+            if self.meas and self.t >= t_end:
+                break
+            if every is not None and self.meas and self.t >= next_t:
+                every()
+                next_t = self.t + period_rig_s
+            time.sleep(0.001)
+        raise AssertionError(f"condition not met within {rig_s} s rig time (now t={self.t})")
+
+    def last_state(self) -> dict[str, Any]:
+        with self.lock:
+            return self.states[-1]
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def workdir(tmp_path: Path) -> Path:
+    return tmp_path
+
+
+def gateway_args(can_url: str, endpoint: str, *extra: str) -> list[str]:
+    return ["-m", "gateway", "run", "-i", "remote", "-c", can_url, "-l", endpoint, *extra]
+
+
+def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) -> None:
+    can_port, z_port = free_port(), free_port()
+    can_url = f"ws://127.0.0.1:{can_port}/"
+    endpoint = f"tcp/127.0.0.1:{z_port}"
+    record = workdir / "gateway.blf"
+    sim = spawn(["-m", "simrig", "run", "--serve-can", f"127.0.0.1:{can_port}", "--speed", "4", "--seed", "7"],
+                workdir / "simrig.log")
+    gw = None
+    client = None
+    try:
+        wait_port(can_port)
+        gw = spawn(gateway_args(can_url, endpoint, "--record", str(record)), workdir / "gateway.log")
+        wait_port(z_port)
+        client = Client(endpoint)
+        client.run_until(lambda: len(client.meas) > 25, rig_s=1e9)
+
+        # tag bottom, then hold 20 kg at 200 rpm
+        def lower() -> None:
+            client.hoist(HoistMode.VELOCITY, 0.004)
+            client.topdrive(200.0)
+
+        client.run_until(lambda: client.meas[-1].wob_filt_kg > 3.0, rig_s=30.0, every=lower)
+
+        def hold() -> None:
+            client.hoist(HoistMode.WOB, 20.0)
+            client.topdrive(200.0)
+
+        t0 = client.t
+        client.run_until(lambda: not client.t < t0 + 25.0, rig_s=30.0, every=hold)
+        window = [m for m in client.meas if m.t > t0 + 15.0]
+        wob_filt = np.array([m.wob_filt_kg for m in window])
+        assert abs(wob_filt - 20.0).max() < 2.0
+        assert all(abs(m.rpm - 200.0) < 5.0 for m in window)
+        ts = np.array([m.t for m in window])
+        assert np.median(np.diff(ts)) == pytest.approx(0.02, abs=1e-6)  # meas at the 50 Hz rig rate
+        assert len(window) >= 0.95 * (ts[-1] - ts[0]) / 0.02
+
+        # malformed commands are counted and ignored
+        before = client.last_state()["counters"]["commands_rejected_total"]
+        for payload in (b"\xc1garbage", pack({"mode": "wob", "seq": 10**9, "t": client.t, "wob_kg": "heavy"}),
+                        pack({"mode": "velocity", "seq": 10**9, "t": client.t - 5.0, "velocity_m_s": 0.05})):
+            client.put(client.keys.cmd_hoist, payload)
+        client.run_until(lambda: client.last_state()["counters"]["commands_rejected_total"] >= before + 3,
+                         rig_s=5.0, every=hold)
+        assert client.last_state()["state"] == "ACTIVE"
+
+        # stop commanding: the hoist stops lowering within 0.5 s (rig) and lifts off bottom
+        hold()
+        t_last = client.t
+        client.run_until(lambda: client.meas[-1].hoist_vel_m_s <= 0.0, rig_s=2.0)
+        stopped = next(m for m in client.meas if m.t > t_last and m.hoist_vel_m_s <= 0.0)
+        assert stopped.t - t_last <= 0.5 + 1e-6
+        client.run_until(lambda: not client.meas[-1].on_bottom and client.meas[-1].block_pos_m < stopped.block_pos_m
+                         - 0.002, rig_s=30.0)
+        client.run_until(lambda: client.meas[-1].state == "IDLE" and abs(client.meas[-1].rpm) < 2.0, rig_s=30.0)
+
+        # e-stop latches until a reset
+        client.hoist(HoistMode.VELOCITY, -0.001)
+        client.run_until(lambda: client.meas[-1].state == "ACTIVE", rig_s=2.0,
+                         every=lambda: client.hoist(HoistMode.VELOCITY, -0.001))
+        client.seq += 1
+        client.put(client.keys.cmd_estop, EstopCommand(True, client.seq, client.t).to_payload())
+        client.run_until(lambda: client.meas[-1].state == "ESTOP", rig_s=2.0)
+        t_estop = client.t
+        client.run_until(lambda: client.t > t_estop + 2.0, rig_s=3.0,
+                         every=lambda: client.hoist(HoistMode.VELOCITY, -0.001))
+        assert all(m.state == "ESTOP" for m in client.meas if m.t > t_estop + 0.1)
+        assert abs(client.meas[-1].hoist_vel_m_s) < 1e-9
+        client.seq += 1
+        client.put(client.keys.cmd_reset, ResetCommand(client.seq, client.t).to_payload())
+        client.run_until(lambda: client.meas[-1].state == "IDLE", rig_s=2.0)
+    finally:
+        if client is not None:
+            client.close()
+        if gw is not None:
+            stop(gw)
+        stop(sim)
+    assert gw.returncode == 0, (workdir / "gateway.log").read_text()[-3000:]
+    frames = list(can.BLFReader(str(record)))
+    names = {f.arbitration_id for f in frames}
+    assert {0x080, 0x100, 0x110, 0x200, 0x210, 0x220} <= names  # received and sent frames recorded
+
+
+def test_remote_can_server_killed_safe_stop_reconnect_recovery(workdir: Path) -> None:
+    can_port, z_port = free_port(), free_port()
+    can_url = f"ws://127.0.0.1:{can_port}/"
+    endpoint = f"tcp/127.0.0.1:{z_port}"
+    channel = f"rigbus-test-{uuid.uuid4().hex[:12]}"
+    server_args = ["-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1", "-p", str(can_port)]
+    server = spawn(server_args, workdir / "server1.log")
+    gw = client = node_bus = None
+    try:
+        wait_port(can_port)
+        node_bus = can.Bus(interface="remote", channel=can_url)
+        node = SimRigNode(node_bus, LabRig(rng=5), speed=2.0)
+        gw = spawn(gateway_args(can_url, endpoint), workdir / "gateway.log")
+        wait_port(z_port)
+        client = Client(endpoint)
+
+        def pace(seconds_wall: float, every: Callable[[], None] | None = None) -> None:
+            end = time.monotonic() + seconds_wall
+            while time.monotonic() < end:
+                node.step()
+                if every is not None and node.steps % 5 == 0 and client.meas:
+                    every()
+                time.sleep(0.01)  # rig speed ~2
+
+        pace(3.0)
+        assert client.meas and client.meas[-1].state == "IDLE"
+        pace(3.0, lambda: (client.hoist(HoistMode.VELOCITY, 0.002), client.topdrive(100.0)))
+        assert client.meas[-1].state == "ACTIVE" and client.meas[-1].hoist_vel_m_s > 0.0
+
+        server.kill()  # the python-can-remote server dies under both nodes
+        server.wait(timeout=5)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not (client.states and client.last_state()["state"] == "LINK_LOST"):
+            node.step()  # its sends fail: the rig's own watchdogs stop the drives
+            time.sleep(0.01)
+        st = client.last_state()
+        assert st["state"] == "LINK_LOST" and st["can"]["link_up"] is False
+        assert st["can_outages"] and st["can_outages"][-1]["end_s"] is None
+        for _ in range(10):  # 0.2 s rig: the drive's own 100 ms comm timeout
+            node.step()
+        assert node.rig.state.hoist_vel_m_s == 0.0  # ... held the hoist
+
+        server = spawn(server_args, workdir / "server2.log")
+        wait_port(can_port)
+        with contextlib.suppress(OSError):  # python-can-remote cannot say goodbye to a dead server
+            node_bus.shutdown()
+        node_bus = can.Bus(interface="remote", channel=can_url)
+        node.bus = node_bus  # the rig side reconnects (python-can-remote clients never do)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not (client.states and client.last_state()["can"]["link_up"]):
+            pace(0.1)
+        st = client.last_state()
+        assert st["can"]["link_up"] is True and st["counters"]["reconnects"] >= 1
+        assert st["can_outages"][-1]["end_s"] is not None
+        assert st["state"] in ("SAFE_STOP", "IDLE")  # never straight back to ACTIVE
+        assert client.meas[-1].state != "ACTIVE"
+
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and client.meas[-1].state != "IDLE":
+            pace(0.1)
+        assert client.meas[-1].state == "IDLE"
+        pace(2.0, lambda: (client.hoist(HoistMode.VELOCITY, -0.002), client.topdrive(100.0)))
+        assert client.meas[-1].state == "ACTIVE" and client.meas[-1].hoist_vel_m_s < 0.0  # recovered
+    finally:
+        if client is not None:
+            client.close()
+        if gw is not None:
+            stop(gw)
+        if node_bus is not None:
+            with contextlib.suppress(OSError, can.CanError):
+                node_bus.shutdown()
+        stop(server)
