@@ -104,6 +104,8 @@ class LabSample:
     t_s: float
     wob_kg: float  # tared, low-passed load cell (what the autodriller regulates)
     wob_raw_kg: float  # tared load cell, unfiltered
+    hookload_kg: float  # load cell (WOB + frame weight + noise)
+    hoist_vel_m_s: float  # positive down
     torque_nm: float  # top-drive torque reading (noisy)
     rpm: float
     block_pos_m: float  # guide-frame encoder (noisy), positive down
@@ -115,6 +117,8 @@ class LabSample:
     on_bottom: bool
     target_depth: bool
     stall: bool
+    upper_limit: bool
+    lower_limit: bool
 
 
 class OfflineLabRig:
@@ -137,6 +141,10 @@ class OfflineLabRig:
     @property
     def t_s(self) -> float:
         return self.plant.t_s
+
+    def hold(self) -> None:
+        """Stand still (velocity mode at 0)."""
+        self.command_velocity(0.0)
 
     def command_velocity(self, velocity_m_s: float) -> None:
         """Velocity mode (tagging, lifting)."""
@@ -186,6 +194,8 @@ class OfflineLabRig:
             t_s=s.t_s,
             wob_kg=self._wob_filt_kg,
             wob_raw_kg=wob_raw,
+            hookload_kg=s.hookload_kg,
+            hoist_vel_m_s=s.hoist_vel_m_s,
             torque_nm=s.torque_nm,
             rpm=s.rpm,
             block_pos_m=s.block_pos_m,
@@ -197,5 +207,7 @@ class OfflineLabRig:
             on_bottom=s.on_bottom,
             target_depth=s.target_depth,
             stall=s.stall,
+            upper_limit=s.upper_limit,
+            lower_limit=s.lower_limit,
         )
         return self.last

@@ -59,7 +59,9 @@ def runs() -> dict[int, article2.Article2Run]:
 
 
 def _optimize(tr: Trace, name: str) -> np.ndarray:
-    return tr.column(name)[tr.column("phase") == article2.Phase.OPTIMIZE.value]
+    """The column while the seeker runs (EXCITE: first period without adaptation, then OPTIMIZE)."""
+    codes = [article2.PHASE_CODES[article2.Phase.EXCITE], article2.PHASE_CODES[article2.Phase.OPTIMIZE]]
+    return tr.column(name)[np.isin(tr.column("phase"), codes)]
 
 
 def test_exp1_rises_from_15_kg_and_settles_near_the_plants_j_optimum(runs) -> None:
@@ -129,3 +131,14 @@ def test_cli_article2_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert header[:7] == ["time", "WOB", "WOB_0", "WOB_SP", "RPM", "ROP", "T"]
     assert len(Trace.read_csv(tmp_path / "experiment2.csv")) == 800  # 80 s at 10 rows/s
     assert (tmp_path / "experiment2.png").stat().st_size > 10_000
+
+
+def test_the_drilling_program_runs_the_whole_sequence(runs) -> None:
+    """Exp 3 drills through the block: tare, tag, ramps, excite, optimise, then pull off and stop."""
+    r = runs[3]
+    codes = {v: k for k, v in article2.PHASE_CODES.items()}
+    seen = [codes[c] for c in dict.fromkeys(r.trace.column("phase").tolist())]
+    P = article2.Phase
+    assert seen == [P.TARE, P.TAG_BOTTOM, P.RAMP_RPM, P.RAMP_WOB, P.EXCITE, P.OPTIMIZE, P.PULL_OFF, P.STOP_ROTATION]
+    assert r.final_phase is P.DONE
+    assert r.trace.column("depth")[-1] == pytest.approx(0.6)  # the block's height

@@ -1,9 +1,10 @@
 """Article 2 Experiments 1-4 on the in-process lab rig (50 Hz), driven by ``WobSeeker.article2_lab``.
 
-The rig's autonomous program (Article 2 §5.2): tare off bottom, tag bottom (the pilot hole's
-floor), ramp RPM to 200 on a light WOB, ramp the WOB setpoint to WOB0, drill a few seconds at
-constant WOB, then hand the WOB setpoint to the seeker (whose first excitation period runs
-without adaptation) until target depth (the bit leaves the block) or the run's duration.
+The autonomous sequence (Article 2 §5.2) is the controller's own :class:`controller.program.DrillingProgram`
+fed with the gateway's ``meas`` maps built from the offline rig: tare off bottom, tag bottom (the
+pilot hole's floor), ramp RPM to 200 on a light WOB, ramp the WOB setpoint to WOB0, drill a few
+seconds at constant WOB, one excitation period without adaptation (EXCITE), then optimise until
+the rig's target-depth flag (the bit leaves the block), pull off; or until the run's duration.
 
 The seeker sees what the real rig's ES saw: the tared, low-passed load-cell WOB, the raw
 (noisy) torque, the RPM reading and the ROP from the Kalman filter on the noisy guide-frame
@@ -20,15 +21,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from enum import Enum
 from pathlib import Path
 
 import numpy as np
 
-from controller.es import Sample, WobSeeker
-from controller.estimators import MovingAverage, RopKalmanFilter
+from controller.es import WobSeeker
+from controller.estimators import MovingAverage
+from controller.program import Commands, DrillingProgram, Phase, ProgramConfig
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.errors import ConfigError
+from gateway.payload import HoistMode, Measurement
 from simrig.bitrock import CONCRETE_A, CONCRETE_B, LabBitRock
 from simrig.formations import FormationStack, Layer, concrete_a
 from simrig.founder import founder_rop
@@ -45,32 +47,31 @@ ROW_HZ = 10
 CM_MIN_PER_M_H = 100.0 / 60.0
 
 
-class Phase(Enum):
-    """Steps of the rig's autonomous program (value = CSV code)."""
-
-    TAG = 0
-    RAMP_RPM = 1
-    RAMP_WOB = 2
-    SETTLE = 3
-    OPTIMIZE = 4
+#: CSV code of each program phase (column ``phase``).
+PHASE_CODES = {phase: float(k) for k, phase in enumerate(Phase)}
 
 
 @dataclass(frozen=True)
 class ProgramSettings:
-    """Rates and holds of the autonomous sequence."""
+    """The autonomous sequence of Article 2 §5.2 as a :class:`controller.program.ProgramConfig`."""
 
-    tag_speed_m_s: float = 0.005
-    tag_wob_kg: float = 2.0
-    rpm: float = 200.0
-    rpm_ramp_rpm_s: float = 40.0
-    wob_ramp_kg_s: float = 1.5
-    settle_s: float = 5.0
     #: Pilot hole below the rock top, m (the thesis drilled 4-5 cm), and the bit's start above its floor, m.
     pilot_depth_m: float = 0.05
     start_above_m: float = 0.01
+    #: WOB setpoint ramp to WOB0, kg/s, and constant-WOB drilling before the excitation, s
+    #: (adaptation then starts ~60 s in, as in Experiments 2-3).
+    wob_ramp_kg_s: float = 1.5
+    settle_s: float = 5.0
     #: Kalman filter tuning: process (acceleration) and measurement (encoder) noise std devs.
     kf_sigma_p_m_s2: float = 2e-6
     kf_sigma_m_m: float = 5e-6
+
+    def program_config(self) -> ProgramConfig:
+        # The run ends at the rig's target-depth flag (the bit leaves the block), not at a depth.
+        return ProgramConfig(
+            wob_ramp_kg_s=self.wob_ramp_kg_s, settle_s=self.settle_s, target_depth_m=None,
+            rop_process_noise_m_s2=self.kf_sigma_p_m_s2, rop_position_noise_m=self.kf_sigma_m_m,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,7 @@ class Article2Run:
     reactive_activations: int = 0
     layer_shift_s: float = math.nan
     stalled: bool = False
+    final_phase: Phase = Phase.WAIT_GATEWAY
 
 
 def experiment(number: int) -> Experiment:
@@ -132,10 +134,10 @@ class AnchoredPhaseOneRock(LabBitRock):
         return kink_rop + self.phase2_cm_min_per_kg * (wob_kg - self.kink_wob_kg)
 
 
-#: Concrete B of Experiment 4: 2 cm/min at 28 kg, weakly responsive phase I (0.11 cm/min/kg, just above
-#: mu = 0.1) up to 33 kg, phase II 0.2 cm/min/kg (4.4 cm/min at 42 kg; the text: ~4). Torque as models.md's B.
+#: Concrete B of Experiment 4: 2 cm/min at 28 kg, weakly responsive phase I (0.12 cm/min/kg, just above
+#: mu = 0.1) up to 31 kg, phase II 0.2 cm/min/kg (4.6 cm/min at 42 kg; the text: ~4). Torque as models.md's B.
 EXP4_CONCRETE_B = AnchoredPhaseOneRock(
-    name="B", ucs_mpa=35.0, phase1_cm_min_per_kg=0.11, kink_wob_kg=33.0, phase2_cm_min_per_kg=0.2,
+    name="B", ucs_mpa=35.0, phase1_cm_min_per_kg=0.12, kink_wob_kg=31.0, phase2_cm_min_per_kg=0.2,
     torque_nm_per_kg=CONCRETE_B.torque_nm_per_kg, friction_nm=CONCRETE_B.friction_nm,
 )  # fmt: skip
 
@@ -146,11 +148,12 @@ def _stack(name: str) -> FormationStack:
     return concrete_a()
 
 
-def make_seeker(exp: Experiment) -> WobSeeker:
+def make_seeker(exp: Experiment, wob0_kg: float | None = None) -> WobSeeker:
     """``WobSeeker.article2_lab`` with Experiment 2's torque limit where it applies."""
+    wob0 = exp.wob0_kg if wob0_kg is None else wob0_kg
     if exp.torque_limit_nm is None:
-        return WobSeeker.article2_lab(exp.wob0_kg)
-    return WobSeeker.article2_lab(exp.wob0_kg, torque_limit_nm=exp.torque_limit_nm)
+        return WobSeeker.article2_lab(wob0)
+    return WobSeeker.article2_lab(wob0, torque_limit_nm=exp.torque_limit_nm)
 
 
 def run(
@@ -164,45 +167,32 @@ def run(
     rig_cfg = replace(rig_cfg, initial_block_pos_m=rig_cfg.rock_top_m + ps.pilot_depth_m - ps.start_above_m)
     cfg = OfflineLabConfig(rig=rig_cfg)
     rig = OfflineLabRig(cfg, np.random.default_rng(seed))
-    dt = cfg.dt_s
-    seeker = make_seeker(exp)
-    kf = RopKalmanFilter(ps.kf_sigma_p_m_s2, ps.kf_sigma_m_m)
-    t_filt = MovingAverage(max(1, int(round(seeker.config.reactive_avg_s / dt))))
-    rig.tare()
-    t0 = rig.t_s
+    program = DrillingProgram(ps.program_config(), lambda wob0, rpm0: make_seeker(exp, wob0), exp.wob0_kg, 200.0)
+    t_filt = MovingAverage(max(1, int(round(program.seeker.config.reactive_avg_s / cfg.dt_s))))
+    program.gateway_ready()
     out = Article2Run(exp, Trace(COLUMNS), seed)
-    phase, phase_t0 = Phase.TAG, 0.0
-    rpm_cmd = wob_cmd = 0.0
-    wob_0, wob_sp = exp.wob0_kg, 0.0
-    every = int(round(1.0 / (ROW_HZ * dt)))
-    n_steps = int(round(duration / dt))
+    every = int(round(1.0 / (ROW_HZ * cfg.dt_s)))
+    t0 = rig.t_s
+    t_prev = t0
     last_layer = ""
     reactive_before = False
-    rig.command_velocity(ps.tag_speed_m_s)
-    for k in range(n_steps):
-        s: LabSample = rig.step()
+    for k in range(int(round(duration / cfg.dt_s))):
+        s = rig.step()
+        meas = _measurement(s, k, rig.tare_kg)
+        cmd = program.step(meas, s.t_s - t_prev)
+        t_prev = s.t_s
+        if cmd.tare:
+            rig.tare()  # the gateway's tare queryable, answered at once
+            program.on_tare_result(True, f"tare {rig.tare_kg:.2f} kg")
+        _apply(rig, cmd)
         t = s.t_s - t0
-        rop_m_h = kf.update(-s.block_pos_m, dt)  # the filter's h decreases while drilling
         tf = t_filt.push(s.torque_nm)
         if s.layer and last_layer and s.layer != last_layer and math.isnan(out.layer_shift_s):
             out.layer_shift_s = t
         last_layer = s.layer or last_layer
-        if phase is Phase.TAG and s.wob_kg >= ps.tag_wob_kg:
-            phase, phase_t0, wob_cmd = Phase.RAMP_RPM, t, ps.tag_wob_kg
-        elif phase is Phase.RAMP_RPM and rpm_cmd >= ps.rpm and s.rpm >= ps.rpm - 5.0:
-            phase, phase_t0 = Phase.RAMP_WOB, t
-        elif phase is Phase.RAMP_WOB and wob_cmd >= exp.wob0_kg:
-            phase, phase_t0 = Phase.SETTLE, t
-        elif phase is Phase.SETTLE and t - phase_t0 >= ps.settle_s:
-            phase, phase_t0 = Phase.OPTIMIZE, t
-        if phase is Phase.RAMP_RPM:
-            rpm_cmd = min(ps.rpm, rpm_cmd + ps.rpm_ramp_rpm_s * dt)
-        elif phase is Phase.RAMP_WOB:
-            wob_cmd = min(exp.wob0_kg, wob_cmd + ps.wob_ramp_kg_s * dt)
-        elif phase is Phase.OPTIMIZE:
-            sp = seeker.step(Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=rop_m_h), dt)
-            wob_cmd, wob_0 = sp.wob, sp.wob0
-            st = seeker.state
+        st = program.seeker.state
+        seeking = program.phase in (Phase.EXCITE, Phase.OPTIMIZE)
+        if seeking:
             if st.adapting and math.isnan(out.adapt_start_s):
                 out.adapt_start_s = t
             if st.predictive_active and math.isnan(out.first_gate_s):
@@ -210,23 +200,40 @@ def run(
             if st.reactive_active and not reactive_before:
                 out.reactive_activations += 1
             reactive_before = st.reactive_active
-        if phase is not Phase.TAG:
-            rig.command_wob(wob_cmd)
-        rig.set_rpm(rpm_cmd)
-        wob_sp = wob_cmd
         if k % every == 0:
-            st = seeker.state
-            j = st.objective if phase is Phase.OPTIMIZE else math.nan
-            layer_code = {"A": 0.0, "B": 1.0}.get(s.layer, -1.0)
+            status = program.status
             out.trace.append((
-                t, s.wob_kg, wob_0, wob_sp, s.rpm, rop_m_h * CM_MIN_PER_M_H, s.torque_nm,
-                tf, s.wob_true_kg, s.rop_true_cm_min, j, st.g_wob, st.g_torque, s.hole_depth_m, layer_code,
-                float(phase.value),
+                t, s.wob_kg, status.wob0_kg, status.wob_sp_kg, s.rpm, status.rop_m_h * CM_MIN_PER_M_H, s.torque_nm,
+                tf, s.wob_true_kg, s.rop_true_cm_min, st.objective if seeking else math.nan, st.g_wob, st.g_torque,
+                s.hole_depth_m, {"A": 0.0, "B": 1.0}.get(s.layer, -1.0), PHASE_CODES[program.phase],
             ))  # fmt: skip
-        if s.target_depth or s.stall:  # the program stops: bit through the block, or top drive stalled
-            out.stalled = s.stall
+        if s.stall:
+            out.stalled = True
+        if program.phase in (Phase.DONE, Phase.HALTED):
             break
+    out.final_phase = program.phase
     return out
+
+
+def _measurement(s: LabSample, seq: int, tare_kg: float) -> Measurement:
+    """The gateway's ``meas`` map for one rig cycle (what the live controller would receive)."""
+    return Measurement(
+        t=s.t_s, seq=seq, wob_kg=s.wob_raw_kg, hookload_kg=s.hookload_kg, block_pos_m=s.block_pos_m,
+        hoist_vel_m_s=s.hoist_vel_m_s, rpm=s.rpm, torque_nm=s.torque_nm, flow_lpm=10.0, on_bottom=s.on_bottom,
+        wob_filt_kg=s.wob_kg, tare_kg=tare_kg, upper_limit=s.upper_limit, lower_limit=s.lower_limit,
+        target_depth=s.target_depth, stall=s.stall,
+    )  # fmt: skip
+
+
+def _apply(rig: OfflineLabRig, cmd: Commands) -> None:
+    """What the gateway does with the program's commands (no safety layer offline)."""
+    if not cmd.active or cmd.hoist_mode is HoistMode.HOLD:
+        rig.hold()
+    elif cmd.hoist_mode is HoistMode.VELOCITY:
+        rig.command_velocity(cmd.velocity_m_s or 0.0)
+    else:
+        rig.command_wob(cmd.wob_kg or 0.0)
+    rig.set_rpm(cmd.rpm if cmd.active else 0.0)
 
 
 def lab_j_optimum_kg(rock: LabBitRock = CONCRETE_A, mu: float = 0.1, rpm: float = 200.0, founder: bool = True) -> float:
@@ -290,7 +297,7 @@ def _max_after(tr: Trace, name: str, t0: float) -> float:
 
 def _largest_rise(tr: Trace, name: str, span_s: float) -> float:
     t, v = tr.column("time"), tr.column(name)
-    sel = tr.column("phase") == Phase.OPTIMIZE.value
+    sel = np.isin(tr.column("phase"), [PHASE_CODES[Phase.EXCITE], PHASE_CODES[Phase.OPTIMIZE]])
     t, v = t[sel], v[sel]
     if len(t) < 2:
         return math.nan
