@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from controller.es import Sample, WobRpmSeeker
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.errors import ConfigError
@@ -213,14 +215,16 @@ def report(run_: Article3Run) -> str:
 
 
 TRACKS = (
-    Track("WOB [kg]", ("WOB", "WOB_0", "WOB_SP"), styles=("-", "-", ":")),
-    Track("RPM [rpm]", ("RPM", "RPM_0", "RPM_SP"), styles=("-", "-", ":")),
-    Track("ROP [m/h]", ("ROP",)),
-    Track("T [N·m]", ("T",)),
-    Track("MSE [MPa]", ("MSE",)),
+    Track("WOB [kg]", ("WOB", "WOB_0", "WOB_SP"), styles=("-", "-", ":"), ylim_from_s=60),
+    Track("RPM [rpm]", ("RPM", "RPM_0", "RPM_SP"), styles=("-", "-", ":"), ylim_from_s=60),
+    Track("ROP [m/h]", ("ROP",), ylim_from_s=60),
+    Track("T [N·m]", ("T",), ylim_from_s=60),
+    Track("MSE [MPa]", ("MSE",), ylim_from_s=60),
     Track("dMSE/dWOB", ("dMSEdWOB",), hlines=(0.001,)),
-    Track("dMSE/dRPM", ("dMSEdRPM",), hlines=(0.05,)),
+    Track("dMSE/dRPM", ("dMSEdRPM", "dMSEdRPM_avg"), hlines=(0.05,)),
 )
+#: Moving-average window of the dMSE/dRPM track (Fig. 11 shows one), s.
+GRADIENT_AVG_S = 120
 
 
 def write(run_: Article3Run, out_dir: Path, plot: bool = True) -> list[Path]:
@@ -228,6 +232,10 @@ def write(run_: Article3Run, out_dir: Path, plot: bool = True) -> list[Path]:
     n = run_.scenario.sim
     paths = [run_.trace.write_csv(out_dir / f"sim{n}.csv")]
     if plot:
-        title = f"Article 3 Simulation {n}"
-        paths.append(plot_tracks(run_.trace, TRACKS, out_dir / f"sim{n}.png", title))
+        g = run_.trace.column("dMSEdRPM")
+        kernel = np.ones(GRADIENT_AVG_S) / GRADIENT_AVG_S
+        avg = np.convolve(g, kernel)[: len(g)]  # trailing average, like a live moving average
+        rows = [row + (float(a),) for row, a in zip(run_.trace.rows, avg, strict=True)]
+        shown = Trace(COLUMNS + ("dMSEdRPM_avg",), rows)
+        paths.append(plot_tracks(shown, TRACKS, out_dir / f"sim{n}.png", f"Article 3 Simulation {n}"))
     return paths

@@ -71,6 +71,8 @@ class Track:
     columns: tuple[str, ...]
     hlines: tuple[float, ...] = ()
     styles: tuple[str, ...] = ()
+    #: Scale the y axis on samples from this time on (keeps a start-up transient from flattening the track), s.
+    ylim_from_s: float | None = None
 
 
 def plot_tracks(trace: Trace, tracks: Iterable[Track], path: Path, title: str) -> Path:
@@ -90,6 +92,14 @@ def plot_tracks(trace: Trace, tracks: Iterable[Track], path: Path, title: str) -
             ax.plot(t, trace.column(name), style, lw=0.8, label=name)
         for y in track.hlines:
             ax.axhline(y, ls=":", color="k", lw=0.8)
+        if track.ylim_from_s is not None:
+            sel = t >= track.ylim_from_s
+            values = np.concatenate([trace.column(name)[sel] for name in track.columns] + [np.asarray(track.hlines)])
+            values = values[np.isfinite(values)]
+            if values.size:
+                lo, hi = float(values.min()), float(values.max())
+                pad = 0.05 * (hi - lo) or 1.0
+                ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(track.ylabel)
         ax.grid(True, lw=0.3)
         if len(track.columns) > 1:
