@@ -10,6 +10,7 @@ timeouts of ``--config FILE.toml``. ``bench`` measures the gateway's added laten
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -28,6 +29,9 @@ from gateway.keys import validate_rig_id
 from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
 
 logger = logging.getLogger(__name__)
+
+#: GIL switch interval of the gateway process, s (CPython's default is 5 ms).
+SWITCH_INTERVAL_S = 1e-4
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
@@ -59,7 +63,7 @@ def add_bench_parser(subparsers: argparse._SubParsersAction) -> None:  # type: i
                                    description=bench.__doc__)
     _add_common(parser)
     bench.add_arguments(parser)
-    parser.set_defaults(func=bench.cmd_bench)
+    parser.set_defaults(func=cmd_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -108,6 +112,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    # Three threads share the GIL (CAN reader, Zenoh callbacks, control loop): a short switch
+    # interval lets the control thread run within ~0.1 ms of an event instead of up to 5 ms.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     with zenoh.open(zconf) as session:
         gateway = Gateway(cfg, session, bus_factory, record_path=args.record, bus_description=description)
@@ -121,6 +128,17 @@ def cmd_run(args: argparse.Namespace) -> int:
                 gateway.check()
         finally:
             gateway.stop()
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from gateway import bench
+
+    figures = bench.run_bench(samples=args.samples, rate_seconds=args.rate_seconds)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        print(bench.format_table(figures))
     return 0
 
 

@@ -1,0 +1,410 @@
+"""Gateway benchmark: command->CAN and CAN->meas latency vs raw Zenoh and CAN baselines, lossless rate.
+
+All in one run, on loopback: a python-can-remote server process (virtual bus), a
+``python -m gateway run`` process, and this process playing both the rig (RIG_CLOCK and status
+frames on the bus) and the controller (Zenoh commands, ``meas`` subscriber). Measured:
+
+* ``baseline_zenoh``: put -> subscriber callback, this process -> a helper process (no gateway)
+* ``baseline_can``: send -> recv between python-can-remote clients in two processes (no gateway)
+* ``cmd_to_can``: ``cmd/hoist`` put -> HOIST_CMD frame with that velocity on the bus
+* ``can_to_meas``: last frame of a rig step sent -> ``meas`` sample of that step received
+* ``max_lossless_fps``: highest rate of rig frames (4 per step) for which every step came back
+  as a ``meas`` sample (rates tried: :data:`RATES_STEPS_S`; the search stops at the first loss).
+
+The gateway's path crosses one Zenoh hop and one CAN hop, so its overhead is reported against
+the sum of the two baselines. Every loop is bounded in count and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import can
+import numpy as np
+import zenoh
+
+from gateway.codec import RigCodec, TxCounter
+from gateway.errors import FrameError
+from gateway.keys import RigKeys
+from gateway.payload import ENCODING, HoistCommand, HoistMode, Measurement
+from gateway.zenoh_args import make_config
+
+#: Frames of one simulated rig step, the last one triggers the gateway's cycle.
+STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+#: Step rates tried for the lossless-rate search, steps/s.
+RATES_STEPS_S = (50, 100, 200, 400, 800, 1600)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--samples", type=int, default=400, help="latency samples per measurement (default 400)")
+    parser.add_argument("--rate-seconds", type=float, default=1.0, help="wall seconds per rate in the search")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_port(port: int, timeout_s: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+@contextmanager
+def _process(args: list[str]) -> Iterator[subprocess.Popen[bytes]]:
+    proc = subprocess.Popen([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def _stats_ms(samples_s: list[float]) -> dict[str, float]:
+    a = np.asarray(samples_s) * 1000.0
+    if a.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "n": 0}
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "n": int(a.size)}
+
+
+class _Arrivals:
+    """Zenoh callback that stamps arrival times (perf_counter) keyed by a value from the payload."""
+
+    def __init__(self, key_of: Any) -> None:
+        self.key_of = key_of
+        self.times: dict[Any, float] = {}
+        self.cond = threading.Condition()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        key = self.key_of(sample.payload.to_bytes())
+        with self.cond:
+            self.times.setdefault(key, now)
+            self.cond.notify_all()
+
+    def wait(self, key: Any, timeout_s: float) -> float | None:
+        deadline = time.perf_counter() + timeout_s
+        with self.cond:
+            while key not in self.times:
+                left = deadline - time.perf_counter()
+                if left <= 0 or not self.cond.wait(left):
+                    return self.times.get(key)
+            return self.times[key]
+
+
+class _Rig:
+    """This process as the rig: sends rig steps on its own bus client (background or on demand)."""
+
+    def __init__(self, bus: can.BusABC, codec: RigCodec) -> None:
+        self.bus, self.codec, self.tx = bus, codec, TxCounter()
+        self.t_s = 0.0
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def step(self, hookload_kg: float = 30.0) -> float:
+        """Send one rig step; returns perf_counter right after its last frame was sent."""
+        with self.lock:
+            self.t_s += 0.02
+            values = {
+                "RIG_CLOCK": {"time": round(self.t_s, 3), "speed": 1.0},
+                "HOIST_STATUS": {"position": 0.5, "velocity": 0.0, "state": 1, "fault": 0},
+                "TOPDRIVE_STATUS": {"rpm": 0.0, "torque": 0.0, "state": 1, "fault": 0},
+                "LOADCELL": {"hookload": hookload_kg, "overload": 0},
+            }
+            for name in STEP_FRAMES:
+                self.bus.send(self.codec.encode_message(name, values[name], self.tx.next(name)))
+            return time.perf_counter()
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.02):
+            self.step()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+def _sink_main(kind: str, where: str, samples: int) -> None:
+    """Helper process of the baselines: receive ``samples`` stamped messages, report one-way latencies.
+
+    ``time.perf_counter`` is CLOCK_MONOTONIC on Linux, shared by all processes, so a stamp taken
+    by the sender and the arrival time taken here give the one-way latency across processes.
+    Reports a JSON list of seconds on stdout (the only output of this helper).
+    """
+    import json
+    import struct
+
+    out: list[float] = []
+    done = threading.Event()
+    if kind == "zenoh":
+        def on_sample(sample: zenoh.Sample) -> None:
+            now = time.perf_counter()
+            out.append(now - struct.unpack("<d", sample.payload.to_bytes()[:8])[0])
+            if len(out) >= samples:
+                done.set()
+
+        with zenoh.open(make_config(connect=[where])) as session:
+            sub = session.declare_subscriber("bench/baseline", on_sample)
+            session.put("bench/ready", b"1")
+            ready_pub = session.declare_publisher("bench/ready")
+            deadline = time.monotonic() + 60.0
+            while not done.wait(0.2) and time.monotonic() < deadline:
+                ready_pub.put(b"1")
+            sub.undeclare()
+            ready_pub.undeclare()
+    else:
+        bus = can.Bus(interface="remote", channel=where)
+        try:
+            bus.send(can.Message(arbitration_id=0x7F1, data=b"ready", is_extended_id=False))
+            deadline = time.monotonic() + 60.0
+            while len(out) < samples and time.monotonic() < deadline:
+                msg = bus.recv(0.5)
+                if msg is not None and msg.arbitration_id == 0x7F0:
+                    out.append(time.perf_counter() - struct.unpack("<d", bytes(msg.data))[0])
+        finally:
+            bus.shutdown()
+    sys.stdout.write(json.dumps(out))
+
+
+def _run_sink(kind: str, where: str, samples: int, send: Any, ready: Any) -> list[float]:
+    """Start the sink process, wait until it is ready, call ``send(i)`` per sample, collect its report."""
+    import json
+
+    code = f"from gateway.bench import _sink_main; _sink_main({kind!r}, {where!r}, {samples})"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        if not ready(20.0):
+            raise TimeoutError(f"the {kind} baseline sink did not come up")
+        for i in range(samples + 200):  # extra sends cover any lost after discovery
+            send(i)
+            time.sleep(0.002)
+            if proc.poll() is not None:
+                break
+        stdout, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+    return list(json.loads(stdout or b"[]"))[20:]  # drop the warm-up
+
+
+def _baseline_zenoh(endpoint_port: int, samples: int) -> list[float]:
+    import struct
+
+    ep = f"tcp/127.0.0.1:{endpoint_port}"
+    with zenoh.open(make_config(listen=[ep])) as session:
+        ready = threading.Event()
+        sub = session.declare_subscriber("bench/ready", lambda sample: ready.set())
+        pub = session.declare_publisher("bench/baseline", express=True,
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        try:
+            return _run_sink("zenoh", ep, samples + 20,
+                             lambda i: pub.put(struct.pack("<d", time.perf_counter())), ready.wait)
+        finally:
+            sub.undeclare()
+            pub.undeclare()
+
+
+def _baseline_can(url: str, samples: int) -> list[float]:
+    import struct
+
+    bus = can.Bus(interface="remote", channel=url)
+
+    def ready(timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = bus.recv(0.5)
+            if msg is not None and msg.arbitration_id == 0x7F1:
+                return True
+        return False
+
+    def send(i: int) -> None:
+        bus.send(can.Message(arbitration_id=0x7F0, data=struct.pack("<d", time.perf_counter()), is_extended_id=False))
+
+    try:
+        return _run_sink("can", url, samples + 20, send, ready)
+    finally:
+        bus.shutdown()
+
+
+def _cmd_to_can(client: zenoh.Session, keys: RigKeys, rig: _Rig, watch: can.BusABC, codec: RigCodec,
+                samples: int) -> list[float]:
+    hoist_id = codec.frame_id("HOIST_CMD")
+    pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
+                                   congestion_control=zenoh.CongestionControl.BLOCK)
+    out = []
+    try:
+        for i in range(samples + 20):
+            velocity = round(((i % 200) - 100) * 1e-5, 7) or 1e-7  # distinct from its neighbours
+            cmd = HoistCommand(HoistMode.VELOCITY, i + 1, round(rig.t_s, 3), velocity_m_s=velocity)
+            t0 = time.perf_counter()
+            pub.put(cmd.to_payload())
+            deadline = t0 + 0.5
+            while time.perf_counter() < deadline:
+                msg = watch.recv(0.5)
+                if msg is None or msg.arbitration_id != hoist_id:
+                    continue
+                try:
+                    frame = codec.decode_message(msg)
+                except FrameError:
+                    continue
+                if abs(frame.signals["velocity_setpoint"] - velocity) < 5e-8:
+                    if i >= 20:
+                        out.append(time.perf_counter() - t0)
+                    break
+            time.sleep(0.002)
+    finally:
+        pub.undeclare()
+    return out
+
+
+def _can_to_meas(arrivals: _Arrivals, rig: _Rig, samples: int) -> list[float]:
+    out = []
+    for i in range(samples + 20):
+        hookload = 30.0 + (i % 500) * 0.1 + 0.05
+        t0 = rig.step(hookload)
+        t1 = arrivals.wait(round(hookload, 3), 0.5)
+        if t1 is not None and i >= 20:
+            out.append(t1 - t0)
+        time.sleep(0.002)
+    return out
+
+
+def _lossless_rate(arrivals: _Arrivals, rig: _Rig, rate_seconds: float) -> tuple[float, list[dict[str, Any]]]:
+    best = 0.0
+    table = []
+    for rate in RATES_STEPS_S:
+        n = max(10, int(rate * rate_seconds))
+        with arrivals.cond:
+            arrivals.times.clear()
+        values = []
+        start = time.perf_counter()
+        for i in range(n):
+            hookload = round(100.0 + i * 0.001, 3)
+            values.append(hookload)
+            rig.step(hookload)
+            delay = start + (i + 1) / rate - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        achieved = n / (time.perf_counter() - start)
+        arrivals.wait(values[-1], 1.0)
+        time.sleep(0.2)
+        received = sum(1 for v in values if v in arrivals.times)
+        lossless = received == n
+        table.append({"steps_s": rate, "frames_s": round(achieved * len(STEP_FRAMES)), "sent": n,
+                      "received": received, "lossless": lossless})
+        if lossless:
+            best = max(best, achieved * len(STEP_FRAMES))
+        else:
+            break
+    return best, table
+
+
+def run_bench(samples: int = 400, rate_seconds: float = 1.0, gateway_cmd: tuple[str, ...] = ("-m", "gateway")
+              ) -> dict[str, Any]:
+    """Run every measurement; returns the figures (ms, frames/s). ``gateway_cmd``: how to start it."""
+    codec = RigCodec()
+    can_port, z_port, base_port = _free_port(), _free_port(), _free_port()
+    url = f"ws://127.0.0.1:{can_port}/"
+    channel = f"rigbus-bench-{uuid.uuid4().hex[:8]}"
+    results: dict[str, Any] = {}
+    results["baseline_zenoh"] = _stats_ms(_baseline_zenoh(base_port, samples))
+    with _process(["-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1", "-p", str(can_port)]):
+        _wait_port(can_port)
+        results["baseline_can"] = _stats_ms(_baseline_can(url, samples))
+        endpoint = f"tcp/127.0.0.1:{z_port}"
+        with _process([*gateway_cmd, "run", "-i", "remote", "-c", url, "-l", endpoint]):
+            _wait_port(z_port)
+            keys = RigKeys()
+            rig_bus = can.Bus(interface="remote", channel=url)
+            watch = can.Bus(interface="remote", channel=url)
+            rig = _Rig(rig_bus, codec)
+            try:
+                with zenoh.open(make_config(connect=[endpoint])) as client:
+                    meas = _Arrivals(lambda data: round(Measurement.from_payload(data).hookload_kg, 3))
+                    subs = [client.declare_subscriber(keys.meas, meas)]
+                    rig.start()
+                    time.sleep(1.0)  # discovery, first cycles
+                    results["cmd_to_can"] = _stats_ms(_cmd_to_can(client, keys, rig, watch, codec, samples))
+                    rig.stop()
+                    results["can_to_meas"] = _stats_ms(_can_to_meas(meas, rig, samples))
+                    best, table = _lossless_rate(meas, rig, rate_seconds)
+                    results["rate_search"] = table
+                    results["max_lossless_fps"] = round(best)
+                    for sub in subs:
+                        sub.undeclare()
+            finally:
+                rig.stop()
+                rig_bus.shutdown()
+                watch.shutdown()
+    base_p99 = results["baseline_zenoh"]["p99"] + results["baseline_can"]["p99"]
+    base_p50 = results["baseline_zenoh"]["p50"] + results["baseline_can"]["p50"]
+    flat = {
+        "cmd_to_can_p50_ms": results["cmd_to_can"]["p50"],
+        "cmd_to_can_p99_ms": results["cmd_to_can"]["p99"],
+        "can_to_meas_p50_ms": results["can_to_meas"]["p50"],
+        "can_to_meas_p99_ms": results["can_to_meas"]["p99"],
+        "baseline_zenoh_p50_ms": results["baseline_zenoh"]["p50"],
+        "baseline_zenoh_p99_ms": results["baseline_zenoh"]["p99"],
+        "baseline_can_p50_ms": results["baseline_can"]["p50"],
+        "baseline_can_p99_ms": results["baseline_can"]["p99"],
+        "baseline_sum_p50_ms": base_p50,
+        "baseline_sum_p99_ms": base_p99,
+        "cmd_to_can_overhead_p99_ms": results["cmd_to_can"]["p99"] - base_p99,
+        "can_to_meas_overhead_p99_ms": results["can_to_meas"]["p99"] - base_p99,
+        "cmd_to_can_ratio_p50": results["cmd_to_can"]["p50"] / base_p50 if base_p50 else float("nan"),
+        "can_to_meas_ratio_p50": results["can_to_meas"]["p50"] / base_p50 if base_p50 else float("nan"),
+        "max_lossless_fps": results["max_lossless_fps"],
+        "samples": {k: results[k]["n"] for k in ("baseline_zenoh", "baseline_can", "cmd_to_can", "can_to_meas")},
+        "rate_search": results["rate_search"],
+    }
+    return flat
+
+
+def format_table(r: dict[str, Any]) -> str:
+    """The figures as a plain-text table."""
+    rows = [
+        ("baseline zenoh pub->sub", r["baseline_zenoh_p50_ms"], r["baseline_zenoh_p99_ms"], ""),
+        ("baseline CAN (remote) send->recv", r["baseline_can_p50_ms"], r["baseline_can_p99_ms"], ""),
+        ("baseline sum (one zenoh + one CAN hop)", r["baseline_sum_p50_ms"], r["baseline_sum_p99_ms"], ""),
+        ("cmd/hoist -> HOIST_CMD frame", r["cmd_to_can_p50_ms"], r["cmd_to_can_p99_ms"],
+         f"{r['cmd_to_can_overhead_p99_ms']:+.3f} ms p99 vs sum, x{r['cmd_to_can_ratio_p50']:.2f} p50"),
+        ("rig frame -> meas sample", r["can_to_meas_p50_ms"], r["can_to_meas_p99_ms"],
+         f"{r['can_to_meas_overhead_p99_ms']:+.3f} ms p99 vs sum, x{r['can_to_meas_ratio_p50']:.2f} p50"),
+    ]
+    lines = [f"{'path':<40} {'p50 ms':>8} {'p99 ms':>8}  overhead", "-" * 96]
+    lines += [f"{name:<40} {p50:8.3f} {p99:8.3f}  {note}" for name, p50, p99, note in rows]
+    lines.append("")
+    lines.append(f"max lossless rate: {r['max_lossless_fps']} rig frames/s "
+                 f"({len(STEP_FRAMES)} frames per rig step, each answered by 2 command frames and 1 meas)")
+    for row in r["rate_search"]:
+        lines.append(f"  {row['steps_s']:>5} steps/s  {row['frames_s']:>6} frames/s  "
+                     f"{row['received']}/{row['sent']} meas  {'lossless' if row['lossless'] else 'LOSS'}")
+    return "\n".join(lines)
