@@ -78,6 +78,8 @@ class Router:
 
     #: Period of the "still routing" debug log and the watchdog fallback, s.
     HEARTBEAT_S = 5.0
+    #: Longest wait for the session to close on stop, s (systemd's TimeoutStopSec is 10 s).
+    CLOSE_TIMEOUT_S = 5.0
 
     def __init__(self, options: RouterOptions, notifier: SystemdNotifier | None = None) -> None:
         self.options = options
@@ -105,13 +107,14 @@ class Router:
         logger.info("router got %s, stopping", signal.Signals(signum).name)
         self.stop()
 
-    def run(self) -> None:
+    def run(self) -> bool:
+        """Route until stopped; False if the session did not close within :attr:`CLOSE_TIMEOUT_S`."""
         conf = self.config()
         try:
             session = zenoh.open(conf)
         except zenoh.ZError as e:
             raise ConfigError(f"cannot open the router session: {e}") from e
-        with session:
+        try:
             listen = conf.get_json("listen/endpoints")
             logger.info("router %s ready, listening on %s", session.info.zid(), listen)
             self.notifier.notify("READY=1\nSTATUS=routing")
@@ -120,7 +123,27 @@ class Router:
                 self.notifier.notify("WATCHDOG=1")
                 logger.debug("router routing, %d routers connected", len(list(session.info.routers_zid())))
             self.notifier.notify("STOPPING=1")
-        logger.info("router stopped")
+        finally:
+            closed = self._close(session)
+        if closed:
+            logger.info("router stopped")
+        else:
+            logger.error("router session did not close within %.1f s", self.CLOSE_TIMEOUT_S)
+        return closed
+
+    def _close(self, session: zenoh.Session) -> bool:
+        # Closing is done by zenoh's runtime; bound the wait so a stuck link cannot keep a
+        # stopping router (and systemd's stop job) hanging.
+        done = threading.Event()
+
+        def close() -> None:
+            try:
+                session.close()
+            finally:
+                done.set()
+
+        threading.Thread(target=close, name="router-close", daemon=True).start()
+        return done.wait(self.CLOSE_TIMEOUT_S)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -148,12 +171,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, router.on_signal)
     signal.signal(signal.SIGINT, router.on_signal)
     try:
-        router.run()
+        closed = router.run()
     except ConfigError as e:
         if args.debug:
             raise
         sys.stderr.write(f"error: {e}\n")
         return 1
+    if not closed:
+        # The close thread is still inside zenoh: leave without waiting for it at exit.
+        logging.shutdown()
+        os._exit(1)
     return 0
 
 

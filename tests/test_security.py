@@ -71,7 +71,7 @@ class RouterProcess:
             if " ready, listening on " in line:
                 self.ready.set()
 
-    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 20.0) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
@@ -523,6 +523,20 @@ class RigWatch:
             assert self.state is not None
             return self.accepted_unlocked() + int(self.state["counters"]["commands_rejected_total"])
 
+    def settle(self, timeout_s: float = 15.0) -> None:
+        """Wait until the rig is at rest (no hoist motion, gateway not ACTIVE: an earlier command
+        has timed out) and two fresh ``state/gateway`` snapshots include all earlier traffic."""
+        def at_rest() -> bool:  # IDLE, or a safe stop (halt, lift off, spin down) that is DONE
+            assert self.state is not None and self.meas is not None
+            finished = self.state["state"] == "IDLE" or self.state["phase"] == "DONE"
+            return finished and abs(self.meas.hoist_vel_m_s) < 1e-4
+        assert self.wait(at_rest, timeout_s), self.state
+        with self.lock:
+            assert self.state is not None
+            seq0 = int(self.state["seq"])
+        assert self.wait(lambda: self.state is not None and int(self.state["seq"]) >= seq0 + 2, timeout_s)
+        assert self.wait(at_rest, timeout_s), self.state
+
     def block_pos_m(self) -> float:
         with self.lock:
             assert self.meas is not None
@@ -590,6 +604,7 @@ def drive_hoist(session: zenoh.Session, rig: LiveRig, seq0: int) -> int:
 @pytest.mark.timeout(120)
 def test_e2e_only_the_controller_identity_moves_the_hoist(live_rig: LiveRig, rogue_secrets: Path) -> None:
     watch = live_rig.watch
+    watch.settle()
     handled0, pos0 = watch.handled(), watch.block_pos_m()
     seq = int(time.time() * 1000)  # above anything the gateway accepted before
     # Unauthenticated sessions never get as far as sending.
@@ -602,6 +617,7 @@ def test_e2e_only_the_controller_identity_moves_the_hoist(live_rig: LiveRig, rog
     # Two state/gateway periods later, the gateway has still seen nothing and the hoist stood still.
     t_after = watch.rig_time_s()
     assert watch.wait(lambda: watch.meas is not None and watch.meas.t > t_after + 1.0, 10.0)
+    watch.settle()
     assert watch.handled() == handled0, watch.state
     assert abs(watch.block_pos_m() - pos0) < 1e-3
     # The controller identity, same commands: accepted, and the hoist moves down.
@@ -625,3 +641,35 @@ def test_e2e_only_the_controller_identity_can_tare(live_rig: LiveRig) -> None:
     with zenoh.open(live_rig.rig.config("controller")) as ctl:
         replies = _query(ctl, keys.tare)
     assert len(replies) == 1 and "ok" in telemetry(replies[0])
+
+
+#: Wall time the real controller process runs in the end-to-end test, s.
+CONTROLLER_RUN_S = 6.0
+
+
+def run_controller(rig: SecureRig, identity: str) -> subprocess.CompletedProcess[str]:
+    """The real ``python -m controller run`` with ``identity``'s secure config; bounded."""
+    return subprocess.run(
+        [sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id, "--zenoh-config",
+         str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint, "--duration", str(CONTROLLER_RUN_S)],
+        cwd=REPO, capture_output=True, text=True, timeout=CONTROLLER_RUN_S + 30,
+    )
+
+
+@pytest.mark.timeout(120)
+def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: LiveRig) -> None:
+    """The real controller program, once with the telemetry identity (it gets in, but neither its
+    tare nor any command reaches the gateway), once with its own (it tags bottom: the hoist moves)."""
+    watch = live_rig.watch
+    watch.settle()
+    handled0, pos0 = watch.handled(), watch.block_pos_m()
+    impostor = run_controller(live_rig.rig, "telemetry")
+    assert "controller finished" in impostor.stderr and "Traceback" not in impostor.stderr, impostor.stderr[-2000:]
+    watch.settle()
+    assert watch.handled() == handled0, watch.state
+    assert abs(watch.block_pos_m() - pos0) < 1e-3
+    accepted0, pos1 = watch.accepted(), watch.block_pos_m()
+    real = run_controller(live_rig.rig, "controller")
+    assert "controller finished" in real.stderr and "Traceback" not in real.stderr, real.stderr[-2000:]
+    assert watch.wait(lambda: watch.accepted_unlocked() > accepted0 + 50, 5.0), watch.state
+    assert watch.block_pos_m() - pos1 > 2e-3, (pos1, watch.meas)
