@@ -74,7 +74,6 @@ class LinkConfig:
 
     recv_timeout_s: float = 0.05  # python-can recv timeout of the reader thread
     clock_timeout_s: float = 0.25  # no rig-clock frame for this long (wall) while frames arrive -> fallback clock
-    silence_timeout_s: float = 0.5  # no frame at all for this long (wall) -> link lost
     reconnect_initial_s: float = 0.1
     reconnect_max_s: float = 2.0
     fallback_cycle_hz: float = 50.0  # control rate on rigs without a RIG_CLOCK frame
