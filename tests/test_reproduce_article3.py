@@ -273,3 +273,26 @@ def test_cli_no_plot_and_error_exit(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_oracle_is_not_trivially_equal_to_itself_under_a_changed_rule() -> None:
     """Guard: the comparison can fail — a different penalty distance changes the trace visibly."""
     assert not math.isclose(oracle_plant("A", 13000, 160, 0.0)[0], oracle_plant("A", 13000, 90, 0.0)[0])
+
+
+def test_text_variant_matches_reference_where_the_rules_agree(runs) -> None:
+    """Sim 1 has no constraint: the text variant's seeker follows the same path (up to Eq. 13 rounding)."""
+    text = article3.run(1, reference=False)
+    np.testing.assert_allclose(np.array(text.trace.rows), np.array(runs[1].trace.rows), rtol=0, atol=1e-6)
+
+
+def test_text_variant_differs_after_the_torque_step(runs) -> None:
+    """Sim 4: the text resets the reactive integral after recovery, so the WOB_0 drop is smaller."""
+    text = article3.run(4, reference=False)
+    t = runs[4].trace.column("time")
+    before = t < 1999
+    np.testing.assert_allclose(text.trace.column("WOB_0")[before], runs[4].trace.column("WOB_0")[before], atol=1e-6)
+    drop_ref = value_at(runs[4].trace, "WOB_0", 1999) - value_at(runs[4].trace, "WOB_0", 3000)
+    drop_text = value_at(text.trace, "WOB_0", 1999) - value_at(text.trace, "WOB_0", 3000)
+    assert drop_text < drop_ref - 10.0
+
+
+def test_cli_text_variant_file_names(tmp_path: Path) -> None:
+    args = ["reproduce", "article3", "--sim", "3", "--text-variant", "--duration", "50", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert (tmp_path / "sim3_text.csv").exists() and (tmp_path / "sim3_text.png").exists()

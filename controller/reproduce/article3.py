@@ -70,6 +70,7 @@ class Article3Run:
 
     scenario: Scenario
     trace: Trace
+    reference: bool = True
     formation: list[str] = field(default_factory=list)
     depth_m: list[float] = field(default_factory=list)
     predictive: list[bool] = field(default_factory=list)
@@ -84,26 +85,34 @@ def scenario(sim: int) -> Scenario:
         raise ConfigError(f"Article 3 has simulations 1..5, but got --sim {sim}") from e
 
 
-def make_seeker(sc: Scenario) -> WobRpmSeeker:
-    """The reference-variant seeker of the scenario (Table 3 tuning plus its constraint)."""
-    rop_limit = Scenario.ROP_LIMIT_OFF_M_H if sc.rop_limit_m_h is None else sc.rop_limit_m_h
-    overrides: dict[str, float] = {"rop_limit_m_h": rop_limit}
+def make_seeker(sc: Scenario, reference: bool = True) -> WobRpmSeeker:
+    """The scenario's seeker (Table 3 tuning plus its constraint): the reference variant, or the thesis-text one."""
+    overrides: dict[str, float] = {}
+    if sc.rop_limit_m_h is not None:
+        overrides["rop_limit_m_h"] = sc.rop_limit_m_h
+    elif reference:
+        overrides["rop_limit_m_h"] = Scenario.ROP_LIMIT_OFF_M_H
     if sc.torque_limit_nm is not None:
         overrides["torque_limit_nm"] = sc.torque_limit_nm
-    return WobRpmSeeker.article3(sc.wob0_kg, sc.rpm0, reference=True, **overrides)
+    return WobRpmSeeker.article3(sc.wob0_kg, sc.rpm0, reference=reference, **overrides)
 
 
-def run(sim: int, duration_s: int | None = None) -> Article3Run:
-    """Run Simulation ``sim`` for its published duration (or ``duration_s`` steps of 1 s)."""
+def run(sim: int, duration_s: int | None = None, reference: bool = True) -> Article3Run:
+    """Run Simulation ``sim`` for its published duration (or ``duration_s`` steps of 1 s).
+
+    ``reference=False`` drives the product default (the thesis text's variant: reactive integral
+    reset after recovery, RPM adaptation not frozen by the reactive loop, predictive gate only
+    against increases) through the same procedure, to show where the two differ.
+    """
     sc = scenario(sim)
     n_steps = sc.duration_s if duration_s is None else duration_s
     if n_steps < 1:
         raise ConfigError(f"Article 3 duration must be >= 1 s, but got {n_steps}")
     rig = ExtendedRig(ExtendedRigConfig(formation=FORMATION_A, switches=sc.switches, torque_step=sc.torque_step))
-    seeker = make_seeker(sc)
+    seeker = make_seeker(sc, reference)
     wob_sp, rpm_sp = sc.wob0_kg, sc.rpm0
     wob_0, rpm_0 = sc.wob0_kg, sc.rpm0
-    out = Article3Run(sc, Trace(COLUMNS))
+    out = Article3Run(sc, Trace(COLUMNS), reference)
     for i in range(1, n_steps + 1):
         s = rig.step(wob_sp, rpm_sp, dt_s=1.0)
         sample = Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=s.rop_m_h)
@@ -211,7 +220,8 @@ def _rise(tr: Trace, name: str, t0: float, span: float) -> float:
 
 def report(run_: Article3Run) -> str:
     """Thesis-vs-run text for the CLI."""
-    return format_figures(f"Article 3, Simulation {run_.scenario.sim} ({len(run_.trace)} s)", figures(run_))
+    variant = "reference procedure" if run_.reference else "thesis-text variant"
+    return format_figures(f"Article 3, Simulation {run_.scenario.sim} ({len(run_.trace)} s, {variant})", figures(run_))
 
 
 TRACKS = (
@@ -230,12 +240,14 @@ GRADIENT_AVG_S = 120
 def write(run_: Article3Run, out_dir: Path, plot: bool = True) -> list[Path]:
     """Write ``sim{N}.csv`` (and ``sim{N}.png``) into ``out_dir``; returns the paths written."""
     n = run_.scenario.sim
-    paths = [run_.trace.write_csv(out_dir / f"sim{n}.csv")]
+    name = f"sim{n}" if run_.reference else f"sim{n}_text"
+    paths = [run_.trace.write_csv(out_dir / f"{name}.csv")]
     if plot:
         g = run_.trace.column("dMSEdRPM")
         kernel = np.ones(GRADIENT_AVG_S) / GRADIENT_AVG_S
         avg = np.convolve(g, kernel)[: len(g)]  # trailing average, like a live moving average
         rows = [row + (float(a),) for row, a in zip(run_.trace.rows, avg, strict=True)]
         shown = Trace(COLUMNS + ("dMSEdRPM_avg",), rows)
-        paths.append(plot_tracks(shown, TRACKS, out_dir / f"sim{n}.png", f"Article 3 Simulation {n}"))
+        title = f"Article 3 Simulation {n}" + ("" if run_.reference else " (thesis-text variant)")
+        paths.append(plot_tracks(shown, TRACKS, out_dir / f"{name}.png", title))
     return paths

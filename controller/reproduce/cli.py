@@ -26,6 +26,11 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
     p.add_argument("--no-plot", action="store_true", help="write the CSV only")
     p.add_argument("--seed", type=int, default=1, help="seed of the noise generator (article1, article2)")
     p.add_argument("--duration", type=float, help="shorten the run to this many seconds (default: as published)")
+    p.add_argument(
+        "--text-variant",
+        action="store_true",
+        help="article3: run the product default (thesis-text) seeker instead of the reference variant (simN_text.*)",
+    )
     p.set_defaults(func=run_reproduce)
     return p
 
@@ -40,7 +45,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         if args.sim is None:
             raise ConfigError("reproduce article3 needs --sim N (1..5)")
         duration = None if args.duration is None else int(args.duration)
-        result = article3.run(args.sim, duration)
+        result = article3.run(args.sim, duration, reference=not args.text_variant)
         paths = article3.write(result, args.out, plot=not args.no_plot)
         text = article3.report(result)
     elif args.article == "article2" and args.sim is not None:
