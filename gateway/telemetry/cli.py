@@ -56,7 +56,7 @@ def cmd_record(ns: argparse.Namespace) -> int:
     if not (ns.append or ns.force) and os.path.exists(ns.out) and os.path.getsize(ns.out) > 0:
         raise ConfigError(f"{ns.out} exists: use --append to continue it or --force to overwrite it")
     config = RecorderConfig(fsync_interval_s=ns.fsync_interval, append=ns.append, advanced=not ns.plain)
-    deadline = time.monotonic() + ns.duration if ns.duration else None
+    deadline = time.monotonic() + ns.duration if ns.duration is not None else None
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
         recorder = Recorder(session, ns.rig_id, ns.out, config)
         with recorder:
