@@ -27,6 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
+from gateway.errors import ConfigError
 from gateway.keys import RigKeys, validate_rig_id
 from simrig.bench_procs import ProcessSet
 from simrig.bench_summary import format_summary, summarize, write_summary
@@ -178,6 +179,12 @@ def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = No
     process_faults: list[str] = []
     try:
         process_faults = procs.run(cmds, can_port, opts.duration_s, opts.speed, stop)
+    except ConfigError as e:
+        if "already in use" in str(e):
+            raise
+        # A process that did not come up: stop the rest, and still write what there is.
+        logger.error("bench startup failed: %s", e)
+        process_faults = [f"startup failed: {e}"]
     finally:
         procs.stop_all()
     process_faults += procs.exit_faults()

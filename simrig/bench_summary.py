@@ -138,8 +138,15 @@ def summarize(csv_path: str | os.PathLike[str], meta: dict[str, Any] | None = No
         events[flag] = edges
 
     faults: list[str] = []
+    # Gateway stops count while the controller was in charge: from its first commanding phase
+    # until DONE (before, the drives may time out while the gateway starts; after, the
+    # controller stops commanding on purpose and the gateway's watchdog holds the rig).
+    active = [t for t, o in ctl if o.get("phase") not in ("wait_gateway", "done")]
+    done = [t for t, o in ctl if o.get("phase") == "done"]
+    t_from = active[0] if active else math.inf
+    t_to = done[0] if done else math.inf
     for t, state in scan.gateway_states:
-        if state in STOP_STATES:
+        if state in STOP_STATES and t_from <= t < t_to:
             faults.append(f"gateway {state} at t={t:.1f} s")
     prev_phase = ""
     for t, o in ctl:

@@ -1,0 +1,180 @@
+"""The one-command bench: real processes on loopback, the run folder, the summary, clean shutdown."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+from conftest import free_port
+
+from simrig.bench import BenchOptions, commands, endpoint_port, gateway_config_text
+from simrig.bench_summary import format_summary, summarize
+from simrig.labconfig import LabRigConfig
+
+REQUIRED = ("rop_initial_m_h", "rop_final_m_h", "wob0_initial_kg", "wob0_final_kg", "faults")
+
+
+def _bench(tmp_path: Path, *args: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "simrig", "bench", "--out", str(tmp_path / "runs"),
+           "--endpoint", f"tcp/127.0.0.1:{free_port()}", *args]
+    # Bytes, not text: universal newlines would turn the progress line's \r into \n.
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    """pids whose command line mentions ``text`` (the run folder: every child has it)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmdline:
+            pids.append(int(entry.name))
+    return pids
+
+
+def _run_dir(tmp_path: Path) -> Path:
+    dirs = sorted((tmp_path / "runs").iterdir())
+    assert len(dirs) == 1, dirs
+    return dirs[0]
+
+
+@pytest.mark.slow
+def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
+    proc = _bench(tmp_path, "--speed", "10", "--duration", "150")
+    out = proc.communicate(timeout=110)[0].decode()
+    run = _run_dir(tmp_path)
+    for name in ("recording.rbrec", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
+                 "gateway.log", "controller.log", "recorder.log", "gateway.toml"):
+        assert (run / name).stat().st_size > 0, name
+    summary = json.loads((run / "summary.json").read_text())
+    for key in REQUIRED:
+        assert key in summary, key
+    assert isinstance(summary["faults"], list)
+    assert "\r" in out and "WOB0" in out  # the live progress line
+    assert proc.returncode == (0 if summary["final_phase"] == "done" and not summary["faults"] else 1)
+    # 150 s of rig time: tared, tagged and ramped to WOB0 (a loaded machine may add halts; each
+    # halt is reported as a fault and the run resumes by re-tagging).
+    assert {"tag_bottom", "ramp_rpm", "ramp_wob"} <= set(summary["phases_t_s"])
+    assert summary["wob0_initial_kg"] == 15.0
+    if summary["final_phase"] != "done":
+        assert summary["faults"]
+    if summary["rop_initial_m_h"] is not None:
+        assert 1.0 < summary["rop_initial_m_h"] < 3.0  # ~3 cm/min at 15 kg in concrete A
+    with open(run / "run.csv", newline="") as f:
+        header = next(csv.reader(f))
+    assert {"t", "wob_kg", "block_pos_m", "phase", "wob0_kg", "rop_m_h"} <= set(header)
+    assert _processes_mentioning(str(run)) == []
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_every_child_and_still_summarises(tmp_path: Path) -> None:
+    proc = _bench(tmp_path, "--speed", "10")
+    deadline = time.monotonic() + 60
+    run: Path | None = None
+    while time.monotonic() < deadline:  # wait until the controller is up and working
+        dirs = list((tmp_path / "runs").glob("*/controller.log")) if (tmp_path / "runs").exists() else []
+        if dirs and b"TAG_BOTTOM" in dirs[0].read_bytes():
+            run = dirs[0].parent
+            break
+        time.sleep(0.2)
+    assert run is not None, "the controller never started tagging"
+    os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C reaches the bench's process group
+    out = proc.communicate(timeout=90)[0].decode()
+    assert "stop requested" in out
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["final_phase"] == "done" and summary["final_reason"] == "stop requested"
+    assert _processes_mentioning(str(run)) == []
+
+
+def test_endpoint_in_use_is_refused_before_starting_anything(tmp_path: Path) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        cmd = [sys.executable, "-m", "simrig", "bench", "--out", str(tmp_path / "runs"),
+               "--endpoint", f"tcp/127.0.0.1:{port}"]
+        result = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1
+    assert "already in use" in result.stdout + result.stderr
+    run = _run_dir(tmp_path)
+    assert not (run / "simrig.log").exists()
+
+
+def test_bench_endpoint_must_be_loopback_tcp() -> None:
+    assert endpoint_port("tcp/127.0.0.1:7447") == 7447
+    for bad in ("udp/127.0.0.1:7447", "tcp/0.0.0.0:7447", "tcp/127.0.0.1:x", "tcp/10.0.0.1:7447"):
+        with pytest.raises(ValueError):
+            endpoint_port(bad)
+
+
+def test_gateway_config_for_the_bench_scales_rig_time_timeouts() -> None:
+    slow = tomllib.loads(gateway_config_text(LabRigConfig(), speed=1.0))
+    fast = tomllib.loads(gateway_config_text(LabRigConfig(), speed=10.0))
+    assert slow["loadcell"]["tare_kg"] == LabRigConfig().tare_kg
+    assert slow["timeouts"]["command_ttl_s"] == 0.25 and slow["timeouts"]["watchdog_s"] == 0.5
+    assert fast["timeouts"]["command_ttl_s"] == pytest.approx(0.625)
+    assert fast["timeouts"]["command_ttl_s"] <= fast["timeouts"]["watchdog_s"]
+
+
+def test_commands_use_vcan_or_the_simrigs_remote_server(tmp_path: Path) -> None:
+    opts = BenchOptions(torque_limit_nm=4.5, seeker="wob_rpm", formation="AB", founder=False)
+    remote = commands(opts, tmp_path, can_port=12345)
+    assert remote["simrig"][3:6] == ["run", "--serve-can", "127.0.0.1:12345"]
+    assert remote["gateway"][4:8] == ["-i", "remote", "-c", "ws://127.0.0.1:12345/"]
+    assert "--no-founder" in remote["simrig"] and "AB" in remote["simrig"]
+    ctl = remote["controller"]
+    assert ctl[ctl.index("--torque-limit") + 1] == "4.5" and ctl[ctl.index("--seeker") + 1] == "wob_rpm"
+    vcan = commands(opts, tmp_path, can_port=None)
+    assert ["-i", "socketcan", "-c", "vcan0"] == vcan["simrig"][4:8] == vcan["gateway"][4:8]
+
+
+def _write_csv(path: Path, rows: list[dict[str, object]]) -> None:
+    names = ["t", "state", "torque_nm", "stall", "estop", "phase", "wob0_kg", "rop_m_h", "ctl_reason",
+             "ctl_max_depth_m", "ctl_predictive_active", "ctl_reactive_active"]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, names)
+        w.writeheader()
+        for row in rows:
+            w.writerow(row)
+
+
+def test_summary_of_an_exported_run(tmp_path: Path) -> None:
+    rows: list[dict[str, object]] = []
+    t = 0.0
+    plan = ([("wait_gateway", "IDLE", 0.0, 15.0)] * 5 + [("excite", "ACTIVE", 1.8, 15.0)] * 40
+            + [("optimize", "ACTIVE", 4.8, 30.0)] * 100 + [("halted", "SAFE_STOP", 0.0, 30.0)] * 5
+            + [("done", "SAFE_STOP", 0.0, 30.0)] * 5)
+    for i, (phase, state, rop, wob0) in enumerate(plan):
+        reactive = phase == "optimize" and (60 <= i < 70 or 100 <= i < 105)
+        rows.append({"t": t, "state": state, "torque_nm": 3.0 + (1.0 if reactive else 0.0), "stall": 0, "estop": 0,
+                     "phase": phase, "wob0_kg": wob0, "rop_m_h": rop, "ctl_reason": "r" if phase == "halted" else "",
+                     "ctl_max_depth_m": 0.1, "ctl_predictive_active": 0, "ctl_reactive_active": int(reactive)})
+        t += 1.0
+    path = tmp_path / "run.csv"
+    _write_csv(path, rows)
+    s = summarize(path, meta={"k": 1}, process_faults=["controller exited with 3"])
+    assert s["rop_initial_m_h"] == 1.8 and s["rop_final_m_h"] == 4.8
+    assert s["rop_change_percent"] == pytest.approx(166.7, abs=0.1)
+    assert s["wob0_initial_kg"] == 15.0 and s["wob0_final_kg"] == 30.0
+    assert s["constraint_events"]["reactive_active"] == 2
+    assert s["max_torque_nm"] == 4.0
+    assert s["final_phase"] == "done" and s["meta"] == {"k": 1}
+    # One gateway stop while the controller was in charge (the one after DONE is not a fault),
+    # one controller halt, and the process fault passed in.
+    assert s["faults"] == ["gateway SAFE_STOP at t=145.0 s", "controller halted at t=145.0 s: r",
+                           "controller exited with 3"]
+    text = format_summary(s)
+    assert "15 kg -> 30 kg" in text and "faults           3" in text
