@@ -3,7 +3,6 @@ scripts, the systemd units, install.sh, and the router's systemd notify/watchdog
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import re
@@ -13,13 +12,13 @@ import socket
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 import zenoh
 
 from gateway.router import SystemdNotifier, watchdog_interval_s
 from tests.conftest import free_port
+from tests.secure_rig import load_renderer
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -28,19 +27,6 @@ DEPLOY = REPO / "deploy"
 CERT_SCRIPT = DEPLOY / "tls" / "make-rig-certs.sh"
 IDENTITIES = ("router", "gateway", "controller", "telemetry")
 SERVICES = ("rigbus-router.service", "rigbus-gateway.service", "rigbus-controller.service")
-
-
-def load_renderer() -> ModuleType:
-    """deploy/zenoh/render_configs.py (a stdlib script, not a package module), loaded once."""
-    name = "rigbus_deploy_render_configs"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, REPO / "deploy" / "zenoh" / "render_configs.py")
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up while the file executes
-    spec.loader.exec_module(module)
-    return module
 
 
 renderer = load_renderer()

@@ -1,5 +1,6 @@
 """Security of the secure deploy configs: a real Python router on loopback with TLS/mTLS, usrpwd
-and access control, real Zenoh client sessions with the rig's identities.
+and access control, real Zenoh client sessions with the rig's identities, and end to end the
+real gateway, simulated rig and controller processes behind it.
 
 Shows: unauthenticated sessions are refused; the telemetry identity (and the gateway identity)
 cannot put commands, spoof liveliness or tare, but can read; the controller can command.
@@ -7,18 +8,15 @@ cannot put commands, spoof liveliness or tare, but can read; the controller can 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 import zenoh
@@ -26,95 +24,23 @@ import zenoh
 from gateway.keys import RigKeys
 from gateway.payload import HoistCommand, HoistMode, Measurement, pack, telemetry
 from tests.conftest import free_port
+from tests.secure_rig import (
+    BLOCK,
+    DELIVERY_TIMEOUT_S,
+    GRACE_S,
+    REPO,
+    Inbox,
+    Proc,
+    RigWatch,
+    SecureRig,
+    hoist_payload,
+    load_renderer,
+    make_secrets,
+    put_until_received,
+    start_router,
+)
 
 pytestmark = [pytest.mark.security, pytest.mark.timeout(60)]
-
-REPO = Path(__file__).resolve().parents[1]
-CERT_SCRIPT = REPO / "deploy" / "tls" / "make-rig-certs.sh"
-ROUTER_START_TIMEOUT_S = 20.0
-DELIVERY_TIMEOUT_S = 5.0
-#: After the controller's marker got through, how long denied traffic still gets to show up, s.
-GRACE_S = 0.3
-BLOCK = zenoh.CongestionControl.BLOCK
-
-
-def load_renderer() -> ModuleType:
-    """deploy/zenoh/render_configs.py (a stdlib script, not a package module), loaded once."""
-    name = "rigbus_deploy_render_configs"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, REPO / "deploy" / "zenoh" / "render_configs.py")
-    assert spec and spec.loader
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up while the file executes
-    spec.loader.exec_module(module)
-    return module
-
-
-def make_secrets(rig_id: str, out_dir: Path) -> Path:
-    subprocess.run(["bash", str(CERT_SCRIPT), rig_id, str(out_dir)], check=True, capture_output=True, timeout=60)
-    return out_dir
-
-
-@dataclass
-class RouterProcess:
-    """A ``python -m gateway.router`` subprocess and its captured log."""
-
-    proc: subprocess.Popen[str]
-    log: list[str] = field(default_factory=list)
-    ready: threading.Event = field(default_factory=threading.Event)
-
-    def pump(self) -> None:
-        assert self.proc.stderr is not None
-        for line in self.proc.stderr:
-            self.log.append(line)
-            if " ready, listening on " in line:
-                self.ready.set()
-
-    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 20.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
-
-
-def start_router(config_file: Path, *extra: str) -> RouterProcess:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gateway.router", "--zenoh-config", str(config_file), *extra],
-        cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-    )
-    router = RouterProcess(proc)
-    threading.Thread(target=router.pump, daemon=True).start()
-    if not router.ready.wait(ROUTER_START_TIMEOUT_S):
-        router.stop(signal.SIGKILL)
-        pytest.fail("router did not become ready:\n" + "".join(router.log))
-    return router
-
-
-@dataclass
-class SecureRig:
-    """Rendered secure configs of one rig, with its router running on a loopback port."""
-
-    keys: RigKeys
-    secrets: Path
-    configs: Path
-    endpoint: str
-    router: RouterProcess
-
-    def config(self, identity: str, **overrides: object) -> zenoh.Config:
-        """The rendered client config of ``identity``, with json5 ``overrides`` (key path -> value)."""
-        conf = zenoh.Config.from_file(str(self.configs / f"{identity}.json5"))
-        for key, value in overrides.items():
-            conf.insert_json5(key.replace("__", "/"), json.dumps(value))
-        return conf
-
-    def password(self, identity: str) -> str:
-        return (self.secrets / f"{identity}.password").read_text().strip()
-
 
 @pytest.fixture(scope="module")
 def secure_rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureRig]:
@@ -131,63 +57,6 @@ def secure_rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureRig]:
         yield SecureRig(RigKeys(rig_id), secrets, base / "zenoh", endpoint, router)
     finally:
         router.stop()
-
-
-class Inbox:
-    """Thread-safe record of (key, payload) samples with an event per expected payload."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self.samples: list[tuple[str, bytes]] = []
-        self._waiters: dict[bytes, threading.Event] = {}
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        with self._lock:
-            self.samples.append((str(sample.key_expr), payload))
-            for marker, event in self._waiters.items():
-                if marker in payload:
-                    event.set()
-
-    def expect(self, marker: bytes) -> threading.Event:
-        with self._lock:
-            event = self._waiters.setdefault(marker, threading.Event())
-            if any(marker in p for _, p in self.samples):
-                event.set()
-        return event
-
-    def keys_seen(self) -> set[str]:
-        with self._lock:
-            return {k for k, _ in self.samples}
-
-    def wait_for_key(self, key: str, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if key in self.keys_seen():
-                return True
-            time.sleep(0.01)
-        return False
-
-    def containing(self, marker: bytes) -> list[tuple[str, bytes]]:
-        with self._lock:
-            return [(k, p) for k, p in self.samples if marker in p]
-
-
-def hoist_payload(tag: str, seq: int) -> bytes:
-    """A valid hoist command whose ``t`` is unique; ``tag`` travels in an extra field."""
-    cmd = HoistCommand(HoistMode.VELOCITY, seq=seq, t=float(seq), velocity_m_s=0.01)
-    return cmd.to_payload() + pack({"tag": tag})  # second map: the tag survives any decoding
-
-
-def put_until_received(session: zenoh.Session, key: str, payload: bytes, inbox: Inbox, marker: bytes) -> bool:
-    """Re-send (the first put after discovery can be lost) until ``marker`` arrives; bounded."""
-    event = inbox.expect(marker)
-    deadline = time.monotonic() + DELIVERY_TIMEOUT_S
-    while time.monotonic() < deadline:
-        session.put(key, payload, congestion_control=BLOCK)
-        if event.wait(0.05):
-            return True
-    return False
 
 
 def controller_marker(rig: SecureRig, inbox: Inbox) -> None:
@@ -440,114 +309,6 @@ def test_router_reports_a_bad_config_file(tmp_path: Path) -> None:
 
 
 # --- end to end: real gateway and simulated rig behind the secure router ---------------------
-@dataclass
-class Proc:
-    """A child process with its output collected by a thread (no pipe can fill up)."""
-
-    name: str
-    proc: subprocess.Popen[str]
-    lines: list[str] = field(default_factory=list)
-
-    @classmethod
-    def start(cls, name: str, argv: list[str]) -> Proc:
-        proc = subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
-        child = cls(name, proc)
-        threading.Thread(target=child._pump, daemon=True).start()
-        return child
-
-    def _pump(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    def wait_for(self, pattern: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if pattern in line:
-                    return line
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"{self.name} never printed {pattern!r}:\n" + "".join(self.lines))
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
-
-
-class RigWatch:
-    """A telemetry-identity reader of ``meas`` and ``state/gateway`` (the read-only role)."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.meas: Measurement | None = None
-        self.state: dict | None = None
-
-    def on_meas(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.meas = Measurement.from_payload(sample.payload.to_bytes())
-
-    def on_state(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.state = telemetry(sample.payload.to_bytes())
-
-    def wait(self, what: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self.lock:
-                if what():
-                    return True
-            time.sleep(0.02)
-        return False
-
-    def accepted_unlocked(self) -> int:
-        """Commands the gateway accepted (call with ``lock`` held, as :meth:`wait` does)."""
-        assert self.state is not None
-        return sum(self.state["counters"]["commands_accepted"].values())
-
-    def accepted(self) -> int:
-        with self.lock:
-            return self.accepted_unlocked()
-
-    def handled(self) -> int:
-        """Commands the gateway saw at all (accepted or rejected)."""
-        with self.lock:
-            assert self.state is not None
-            return self.accepted_unlocked() + int(self.state["counters"]["commands_rejected_total"])
-
-    def settle(self, timeout_s: float = 15.0) -> None:
-        """Wait until the rig is at rest (no hoist motion, gateway not ACTIVE: an earlier command
-        has timed out) and two fresh ``state/gateway`` snapshots include all earlier traffic."""
-        def at_rest() -> bool:  # IDLE, or a safe stop (halt, lift off, spin down) that is DONE
-            assert self.state is not None and self.meas is not None
-            finished = self.state["state"] == "IDLE" or self.state["phase"] == "DONE"
-            return finished and abs(self.meas.hoist_vel_m_s) < 1e-4
-        assert self.wait(at_rest, timeout_s), self.state
-        with self.lock:
-            assert self.state is not None
-            seq0 = int(self.state["seq"])
-        assert self.wait(lambda: self.state is not None and int(self.state["seq"]) >= seq0 + 2, timeout_s)
-        assert self.wait(at_rest, timeout_s), self.state
-
-    def block_pos_m(self) -> float:
-        with self.lock:
-            assert self.meas is not None
-            return self.meas.block_pos_m
-
-    def rig_time_s(self) -> float:
-        with self.lock:
-            assert self.meas is not None
-            return self.meas.t
-
-
 @dataclass
 class LiveRig:
     rig: SecureRig
