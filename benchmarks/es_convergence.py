@@ -1,13 +1,15 @@
 """Benchmark: time to reach 95 % of the optimal objective, proposed least-squares ES vs classical ES.
 
-Both seekers drive the same full-scale plant (Article 1: 8 1/2 in, 150 rpm, ``simrig.fullscale``)
-with the same seeded sensor noise, amplitude, period and adaptation gain; each sees
-``J = ROP_kf - mu*WOB`` with the ROP from the same Kalman filter on the noisy block position.
+Both seekers drive the same plant with the same seeded sensor noise, amplitude, period and
+adaptation gain; each sees ``J = ROP_kf - mu*WOB`` with the ROP from the same Kalman filter on the
+noisy block position. Plants: the full-scale rig of Article 1 (8 1/2 in, 150 rpm, 1 s steps,
+``simrig.fullscale``) and the lab rig of Article 2 (concrete A with the founder layer, 200 rpm,
+50 Hz, ``simrig.offline``).
 "Reached" = the plant's true static ``J`` at the seeker's base WOB first gets within 5 % of the
 way from the start to the optimum (and stays there for the rest of the run). The ratio is
 classical / proposed (> 1: the proposed ES is faster).
 
-    .venv/bin/python benchmarks/es_convergence.py [--seeds 3] [--max-s 30000]
+    .venv/bin/python benchmarks/es_convergence.py [--seeds 3] [--max-s 30000] [--lab-max-s 700]
 """
 
 from __future__ import annotations
@@ -21,7 +23,12 @@ import numpy as np
 from controller.classical import ClassicalEs, ClassicalEsConfig
 from controller.es import Sample, WobSeeker
 from controller.estimators import RopKalmanFilter
+from controller.reproduce.article2 import lab_j_optimum_kg
+from simrig.bitrock import CONCRETE_A
+from simrig.founder import founder_rop
 from simrig.fullscale import ARTICLE1_LAW, ARTICLE1_NOISE, FullScaleConfig, FullScaleRig, SensorNoise
+from simrig.offline import OfflineLabConfig, OfflineLabRig
+from simrig.plant import LabRigConfig
 
 MU = 0.005  # m/h per kg (Article 1 Table 1)
 RPM = 150.0
@@ -73,10 +80,63 @@ def run(kind: str, seed: int, noisy: bool, max_s: int) -> tuple[float, float]:
     return reached, base
 
 
+LAB_MU = 0.1  # cm/min per kg (Article 2 Table 1)
+LAB_WOB0 = 15.0
+CM_MIN_PER_M_H = 100.0 / 60.0
+
+
+def lab_true_j(wob_kg: float) -> float:
+    return founder_rop(CONCRETE_A.rop_cm_min(wob_kg, 200.0)) - LAB_MU * wob_kg
+
+
+def run_lab(kind: str, seed: int, max_s: float) -> tuple[float, float]:
+    """Lab rig at 50 Hz: on bottom at 15 kg, then the seeker; seconds to 95 % (staying) and the final base."""
+    cfg = OfflineLabConfig(rig=LabRigConfig(pilot_depth_m=0.05, initial_block_pos_m=0.899))
+    rig = OfflineLabRig(cfg, np.random.default_rng(seed))
+    dt = cfg.dt_s
+    rig.tare()
+    rig.command_velocity(0.002)
+    for _ in range(int(10.0 / dt)):  # tag the pilot hole's floor (bounded: 10 s)
+        if rig.step().wob_kg > 2.0:
+            break
+    rig.set_rpm(200.0)
+    kf = RopKalmanFilter(2e-6, 5e-6)
+    for k in range(int(20.0 / dt)):  # ramp to 15 kg and settle
+        rig.command_wob(min(LAB_WOB0, 2.0 + k * dt))
+        s = rig.step()
+        kf.update(-s.block_pos_m, dt)
+    if kind == "proposed":
+        seeker = WobSeeker.article2_lab(LAB_WOB0)
+    else:  # same amplitude, period and per-second gain as the proposed preset (gamma = 0.006 per sample)
+        classical = ClassicalEs(ClassicalEsConfig(u0=LAB_WOB0, amplitude=2.5, period_s=40.0, gain=0.006 / dt))
+    j0, j_opt = lab_true_j(LAB_WOB0), lab_true_j(lab_j_optimum_kg())
+    target = j0 + 0.95 * (j_opt - j0)
+    reached, base = math.nan, LAB_WOB0
+    for k in range(int(max_s / dt)):
+        s = rig.step()
+        rop = kf.update(-s.block_pos_m, dt)
+        if kind == "proposed":
+            sp = seeker.step(Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=rop), dt)
+            rig.command_wob(sp.wob)
+            base = sp.wob0
+        else:
+            rig.command_wob(classical.step(rop * CM_MIN_PER_M_H - LAB_MU * s.wob_kg, dt))
+            base = classical.u_bar
+        ok = lab_true_j(base) >= target
+        if ok and math.isnan(reached):
+            reached = k * dt
+        elif not ok:
+            reached = math.nan
+        if s.target_depth:
+            break
+    return reached, base
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--max-s", type=int, default=30000)
+    ap.add_argument("--lab-max-s", type=float, default=700.0, help="lab run length, s (the block is 0.6 m)")
     args = ap.parse_args()
     print(f"plant: Article 1 full-scale, optimum {ARTICLE1_LAW.j_optimum_kg(RPM, MU):.0f} kg; start {WOB0:.0f} kg;"
           f" A={AMPLITUDE:.0f} kg, P={PERIOD:.0f} s, gamma={GAIN:.0f}")  # fmt: skip
@@ -91,6 +151,16 @@ def main() -> None:
             label = f"noisy seed {seed}" if noisy else "noise-free"
             print(f"{label:>14}: proposed {tp:8.0f} s (base {wp:6.0f} kg)  classical {tc:8.0f} s (base {wc:6.0f} kg)"
                   f"  ratio classical/proposed {ratio:5.2f}  [{wall:.1f} s wall]")  # fmt: skip
+    print(f"plant: Article 2 lab rig, concrete A, optimum {lab_j_optimum_kg():.2f} kg; start {LAB_WOB0:.0f} kg;"
+          " A=2.5 kg, P=40 s, gamma=0.006 per 50 Hz sample")  # fmt: skip
+    for seed in range(1, args.seeds + 1):
+        t0 = time.perf_counter()
+        tp, wp = run_lab("proposed", seed, args.lab_max_s)
+        tc, wc = run_lab("classical", seed, args.lab_max_s)
+        wall = time.perf_counter() - t0
+        ratio = tc / tp if tp > 0 and math.isfinite(tc) else math.inf
+        print(f"{'lab seed ' + str(seed):>14}: proposed {tp:8.0f} s (base {wp:6.2f} kg)  classical {tc:8.0f} s"
+              f" (base {wc:6.2f} kg)  ratio classical/proposed {ratio:5.2f}  [{wall:.1f} s wall]")  # fmt: skip
 
 
 if __name__ == "__main__":
