@@ -434,3 +434,21 @@ def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: Live
     assert "controller finished" in real.stderr and "Traceback" not in real.stderr, real.stderr[-2000:]
     assert watch.wait(lambda: watch.accepted_unlocked() > accepted0 + 50, 5.0), watch.state
     assert watch.block_pos_m() - pos1 > 2e-3, (pos1, watch.meas)
+
+
+def test_e2e_telemetry_tools_record_with_the_telemetry_identity(live_rig: LiveRig, tmp_path: Path) -> None:
+    """The read-only role is enough for the recorder: it records the rig's meas through the router."""
+    out = tmp_path / "rig.rec"
+    rig = live_rig.rig
+    done = subprocess.run(
+        [sys.executable, "-m", "gateway.telemetry", "record", "--rig-id", rig.keys.rig_id,
+         "--zenoh-config", str(rig.configs / "telemetry.json5"), "--out", str(out), "--duration", "2"],
+        cwd=REPO, capture_output=True, text=True, timeout=30,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    csv = tmp_path / "rig.csv"
+    done = subprocess.run([sys.executable, "-m", "gateway.telemetry", "export", "--csv", str(csv), str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = csv.read_text().splitlines()
+    assert "block_pos_m" in rows[0] and len(rows) > 20  # ~50 Hz meas for 2 s
