@@ -17,7 +17,14 @@ import zenoh
 
 from controller.loop import ControllerLoop
 from controller.program import Phase
-from controller.runconfig import PRESETS, ControllerConfig, SeekerKind, build_program, load_config
+from controller.runconfig import (
+    LAB_WOB_RPM_TORQUE_LIMIT_NM,
+    PRESETS,
+    ControllerConfig,
+    SeekerKind,
+    build_program,
+    load_config,
+)
 from gateway.keys import RigKeys
 from gateway.zenoh_args import add_zenoh_arguments, make_config
 
@@ -101,7 +108,10 @@ def run_command(args: argparse.Namespace) -> int:
 def static_state(cfg: ControllerConfig) -> dict[str, Any]:
     """Fixed ``state/controller`` fields of this run (the plots draw the torque limit)."""
     s = cfg.seeker
-    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": s.resolved_torque_limit_nm,
+    torque = s.resolved_torque_limit_nm
+    if torque is None and s.resolved_kind is SeekerKind.WOB_RPM:
+        torque = LAB_WOB_RPM_TORQUE_LIMIT_NM
+    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": torque,
             "target_depth_m": cfg.program.target_depth_m}
 
 

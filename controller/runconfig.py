@@ -265,6 +265,10 @@ LAB_WOB_RPM_TUNING: dict[str, float] = {
 LAB_WOB_MAX_KG = 45.0
 LAB_RPM_MIN = 60.0
 LAB_RPM_MAX = 250.0
+#: Torque limit of the WOB+RPM seeker when none is configured, N.m: minimising MSE on the lab
+#: rig drives WOB to its limit (founder flattens ROP, torque keeps growing), so keep a margin to
+#: the 7.2 N.m stall (the thesis: T_limit below the system limit).
+LAB_WOB_RPM_TORQUE_LIMIT_NM = 5.5
 
 
 def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
@@ -278,6 +282,8 @@ def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
         rpm_max=settings.rpm_max if settings.rpm_max is not None else LAB_RPM_MAX,
     )
     torque = settings.resolved_torque_limit_nm
+    if torque is None and settings.resolved_kind is SeekerKind.WOB_RPM:
+        torque = LAB_WOB_RPM_TORQUE_LIMIT_NM
     common: dict[str, Any] = {"limits": limits, "torque_limit_nm": math.inf if torque is None else torque}
     extra = dict(settings.overrides)
 

@@ -137,17 +137,21 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         sim_bus = ["--serve-can", f"127.0.0.1:{can_port}"]
         gw_bus = ["-i", "remote", "-c", f"ws://127.0.0.1:{can_port}/"]
     ep = opts.endpoint
-    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--seeker", opts.seeker,
+    # Each child also gets its own time bound, so none outlives a bench that was SIGKILLed.
+    wall_s = f"{opts.duration_s / opts.speed + ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S:.0f}"
+    rig_s = f"{opts.duration_s + opts.speed * (ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S):.0f}"
+    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--duration", wall_s, "--seeker", opts.seeker,
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
     if opts.torque_limit_nm is not None:
         ctl += ["--torque-limit", str(opts.torque_limit_nm)]
     return {
         "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
-                            "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed)),
+                            "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
+                            "--duration", rig_s),
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, "--rig-id", opts.rig_id,
-                             "--config", str(run_dir / "gateway.toml")),
+                             "--config", str(run_dir / "gateway.toml"), "--duration", wall_s),
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep,
-                              "--out", str(run_dir / "recording.rbrec"), "--quiet"),
+                              "--out", str(run_dir / "recording.rbrec"), "--quiet", "--duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
     }
 

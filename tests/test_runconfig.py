@@ -7,7 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from controller.runconfig import PRESETS, ControllerConfig, SeekerKind, build_program, config_from_dict, load_config
+from controller.runconfig import (
+    LAB_WOB_RPM_TORQUE_LIMIT_NM,
+    PRESETS,
+    ControllerConfig,
+    SeekerKind,
+    build_program,
+    config_from_dict,
+    load_config,
+)
 from controller.wob_rpm_seeker import WobRpmSeeker
 from controller.wob_seeker import WobSeeker
 from gateway.errors import ConfigError
@@ -87,3 +95,10 @@ def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
     bad.write_text("[seeker\nkind = 'wob'\n")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_wob_rpm_seeker_gets_a_torque_limit_below_the_stall_by_default() -> None:
+    seeker = build_program(ControllerConfig().with_overrides(kind=SeekerKind.WOB_RPM)).seeker
+    assert isinstance(seeker, WobRpmSeeker)
+    assert seeker.config.torque_limit_nm == LAB_WOB_RPM_TORQUE_LIMIT_NM < 7.2
+    assert math.isinf(build_program(ControllerConfig()).seeker.config.torque_limit_nm)
