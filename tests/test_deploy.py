@@ -425,3 +425,22 @@ def test_unit_command_lines_match_the_clis(name: str) -> None:
     assert done.returncode == 0, done.stderr
     for option in [a for a in [*argv, *env_args] if a.startswith("-") and a != "-m"]:
         assert re.search(rf"(^|[\s,\[]){re.escape(option)}\b", done.stdout), f"{option} not in {program} --help"
+
+
+def test_every_contract_key_has_a_writer_in_the_acl(secrets: Path, tmp_path: Path) -> None:
+    """A key added to gateway/keys.py without a rule in the router template would be silently
+    dropped on a secure rig: each concrete key must be writable (put, served or a token) by someone."""
+    from gateway.keys import RigKeys
+
+    acl = _acl(_rendered(secrets, tmp_path)["router"])
+    keys = RigKeys("rigT")
+    concrete = {name: getattr(keys, name) for name in dir(RigKeys)
+                if isinstance(getattr(RigKeys, name), property) and "*" not in getattr(keys, name)
+                and name != "root"}
+    assert len(concrete) >= 10
+    for name, key in concrete.items():
+        writers = [identity for identity in ("gateway", "controller")
+                   for message in ("put", "declare_queryable", "liveliness_token")
+                   if _grants(acl, identity, message, "ingress", key)]
+        assert writers, f"no identity may write {name} ({key})"
+        assert not _grants(acl, "telemetry", "put", "ingress", key)
