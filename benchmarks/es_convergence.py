@@ -23,7 +23,7 @@ import numpy as np
 from controller.classical import ClassicalEs, ClassicalEsConfig
 from controller.es import Sample, WobSeeker
 from controller.estimators import RopKalmanFilter
-from controller.reproduce.article2 import lab_j_optimum_kg
+from controller.reproduce.lab_blocks import lab_j_optimum_kg
 from simrig.bitrock import CONCRETE_A
 from simrig.founder import founder_rop
 from simrig.fullscale import ARTICLE1_LAW, ARTICLE1_NOISE, FullScaleConfig, FullScaleRig, SensorNoise

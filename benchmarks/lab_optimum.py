@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from controller.reproduce import article1, article2, article3
+from controller.reproduce.lab_blocks import lab_j_optimum_kg
 from controller.reproduce.trace import mean_between, value_at
 from simrig.extended import FORMATION_A, bit_response
 from simrig.fullscale import ARTICLE1_LAW
@@ -24,7 +25,7 @@ from simrig.fullscale import ARTICLE1_LAW
 
 def lab(seeds: int) -> None:
     t0 = time.perf_counter()
-    optimum = article2.lab_j_optimum_kg()
+    optimum = lab_j_optimum_kg()
     brute_s = time.perf_counter() - t0
     print(f"lab rig, concrete A: brute-force J-optimum {optimum:.2f} kg ({brute_s * 1e3:.0f} ms); thesis text 28 kg")
     settled = []

@@ -28,12 +28,10 @@ import numpy as np
 from controller.es import WobSeeker
 from controller.estimators import MovingAverage
 from controller.program import Commands, DrillingProgram, Phase, ProgramConfig
+from controller.reproduce.lab_blocks import EXP4_CONCRETE_B, lab_j_optimum_kg, stack
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.errors import ConfigError
 from gateway.payload import HoistMode, Measurement
-from simrig.bitrock import CONCRETE_A, CONCRETE_B, LabBitRock
-from simrig.formations import FormationStack, Layer, concrete_a
-from simrig.founder import founder_rop
 from simrig.offline import LabSample, OfflineLabConfig, OfflineLabRig
 from simrig.plant import LabRigConfig
 
@@ -113,41 +111,6 @@ def experiment(number: int) -> Experiment:
         raise ConfigError(f"Article 2 has experiments 1..4, but got --experiment {number}") from e
 
 
-@dataclass(frozen=True, slots=True)
-class AnchoredPhaseOneRock(LabBitRock):
-    """A :class:`LabBitRock` whose phase I line passes through ``(anchor_wob_kg, anchor_cm_min)``, not the origin.
-
-    Needed for Experiment 4: the text's concrete B drills ~2 cm/min at 28 kg yet rewards more
-    WOB with J = ROP - 0.1*WOB; a phase I through the origin has slope 2/28 < mu there, so any
-    gradient seeker would (correctly) back off. models.md §2 lists this inconsistency.
-    """
-
-    anchor_wob_kg: float = 28.0
-    anchor_cm_min: float = 2.0
-
-    def rop_ref_cm_min(self, wob_kg: float) -> float:
-        if wob_kg <= 0.0:
-            return 0.0
-        kink_rop = self.anchor_cm_min + self.phase1_cm_min_per_kg * (self.kink_wob_kg - self.anchor_wob_kg)
-        if wob_kg <= self.kink_wob_kg:
-            return max(0.0, self.anchor_cm_min + self.phase1_cm_min_per_kg * (wob_kg - self.anchor_wob_kg))
-        return kink_rop + self.phase2_cm_min_per_kg * (wob_kg - self.kink_wob_kg)
-
-
-#: Concrete B of Experiment 4: 2 cm/min at 28 kg, weakly responsive phase I (0.12 cm/min/kg, just above
-#: mu = 0.1) up to 31 kg, phase II 0.2 cm/min/kg (4.6 cm/min at 42 kg; the text: ~4). Torque as models.md's B.
-EXP4_CONCRETE_B = AnchoredPhaseOneRock(
-    name="B", ucs_mpa=35.0, phase1_cm_min_per_kg=0.12, kink_wob_kg=31.0, phase2_cm_min_per_kg=0.2,
-    torque_nm_per_kg=CONCRETE_B.torque_nm_per_kg, friction_nm=CONCRETE_B.friction_nm,
-)  # fmt: skip
-
-
-def _stack(name: str) -> FormationStack:
-    if name == "AB":  # 20 cm of A over 40 cm of B, founder layer on as in every experiment
-        return FormationStack("AB", (Layer(CONCRETE_A, 0.2, founder=True), Layer(EXP4_CONCRETE_B, 0.4, founder=True)))
-    return concrete_a()
-
-
 def make_seeker(exp: Experiment, wob0_kg: float | None = None) -> WobSeeker:
     """``WobSeeker.article2_lab`` with Experiment 2's torque limit where it applies."""
     wob0 = exp.wob0_kg if wob0_kg is None else wob0_kg
@@ -163,7 +126,7 @@ def run(
     exp = experiment(number)
     ps = settings or ProgramSettings()
     duration = exp.duration_s if duration_s is None else float(duration_s)
-    rig_cfg = LabRigConfig(pilot_depth_m=ps.pilot_depth_m, formation=_stack(exp.formation))
+    rig_cfg = LabRigConfig(pilot_depth_m=ps.pilot_depth_m, formation=stack(exp.formation))
     rig_cfg = replace(rig_cfg, initial_block_pos_m=rig_cfg.rock_top_m + ps.pilot_depth_m - ps.start_above_m)
     cfg = OfflineLabConfig(rig=rig_cfg)
     rig = OfflineLabRig(cfg, np.random.default_rng(seed))
@@ -234,18 +197,6 @@ def _apply(rig: OfflineLabRig, cmd: Commands) -> None:
     else:
         rig.command_wob(cmd.wob_kg or 0.0)
     rig.set_rpm(cmd.rpm if cmd.active else 0.0)
-
-
-def lab_j_optimum_kg(rock: LabBitRock = CONCRETE_A, mu: float = 0.1, rpm: float = 200.0, founder: bool = True) -> float:
-    """Brute-force WOB maximising ``J = ROP_sim - mu*WOB`` (cm/min) on a 0.01 kg grid, 0-50 kg."""
-    best_w, best_j = 0.0, -math.inf
-    for k in range(5001):
-        w = k * 0.01
-        rop = rock.rop_cm_min(w, rpm)
-        j = (founder_rop(rop) if founder else rop) - mu * w
-        if j > best_j:
-            best_w, best_j = w, j
-    return best_w
 
 
 def figures(r: Article2Run) -> list[Figure]:
