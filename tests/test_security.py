@@ -452,3 +452,21 @@ def test_e2e_telemetry_tools_record_with_the_telemetry_identity(live_rig: LiveRi
     assert done.returncode == 0, done.stderr[-2000:]
     rows = csv.read_text().splitlines()
     assert "block_pos_m" in rows[0] and len(rows) > 20  # ~50 Hz meas for 2 s
+
+
+def test_clients_verify_the_router_certificate_name(secure_rig: SecureRig) -> None:
+    """A router reached under an address its certificate does not name (a man in the middle with
+    a rig-CA certificate for another host) is refused; names in the SAN are accepted."""
+    port = free_port()
+    named, unnamed = f"tls/127.0.0.1:{port}", f"tls/127.0.0.2:{port}"  # both loopback
+    router = start_router(secure_rig.configs / "router.json5", "--listen", named, "--listen", unnamed)
+    try:
+        for endpoint in (named, f"tls/localhost:{port}"):
+            zenoh.open(secure_rig.config("controller", **{"connect/endpoints": [endpoint]})).close()
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(secure_rig.config("controller", **{"connect/endpoints": [unnamed]})).close()
+        # Control: the same address is reachable when the client skips name verification.
+        zenoh.open(secure_rig.config("controller", **{"connect/endpoints": [unnamed],
+                                                      "transport/link/tls/verify_name_on_connect": False})).close()
+    finally:
+        router.stop()
