@@ -232,6 +232,8 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
     assert {0x080, 0x100, 0x110, 0x200, 0x210, 0x220} <= names  # received and sent frames recorded
 
 
+# python-can-remote cannot shut down a client whose server died; its __del__ complains.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_remote_can_server_killed_safe_stop_reconnect_recovery(workdir: Path) -> None:
     can_port, z_port = free_port(), free_port()
     can_url = f"ws://127.0.0.1:{can_port}/"
