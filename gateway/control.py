@@ -289,6 +289,15 @@ class ControlCore:
             if dt_s > 0:
                 self.health.interlock_clamps += 1
             v = 0.0
+        # limits.max_wob_kg bounds the WOB in every hoist mode, not only WOB setpoints: never lower
+        # further while the WOB is at the limit (the raw value too: the filtered one lags a fast
+        # build-up, e.g. a velocity-mode approach onto a bit already on bottom).
+        hookload = self.signals.get("LOADCELL", {}).get("hookload")
+        raw_wob_kg = hookload - self.tare_kg if hookload is not None else 0.0
+        if v > 0 and max(raw_wob_kg, self.wob_filter.value or 0.0) >= lim.max_wob_kg:
+            if dt_s > 0:
+                self.health.clamps["wob_limit"] += 1
+            v = 0.0
         return v
 
     def _ramp_rpm(self, action: TopdriveAction, dt_s: float) -> None:

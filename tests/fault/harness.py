@@ -580,9 +580,12 @@ class CommandSender:
         while not self._stop.is_set() and time.monotonic() < deadline:
             self.seq += 1
             t = self.t_source()
-            self.telemetry.put(keys.cmd_hoist, HoistCommand(HoistMode.VELOCITY, self.seq, t,
-                                                            velocity_m_s=self.velocity_m_s).to_payload())
-            self.telemetry.put(keys.cmd_topdrive, TopdriveCommand(self.rpm, self.seq, t).to_payload())
+            try:
+                self.telemetry.put(keys.cmd_hoist, HoistCommand(HoistMode.VELOCITY, self.seq, t,
+                                                                velocity_m_s=self.velocity_m_s).to_payload())
+                self.telemetry.put(keys.cmd_topdrive, TopdriveCommand(self.rpm, self.seq, t).to_payload())
+            except zenoh.ZError:  # the test is over and closed the session
+                return
             self.sent += 1
             self._stop.wait(self.period_s)
 

@@ -35,10 +35,10 @@ def first(frames: list[TapFrame], predicate: Callable[[TapFrame], bool]) -> TapF
 
 def check_drive_timeout(tap: CanTap, wall_cut_s: float, fault: str) -> float:
     """Both drives trip comm_timeout within DRIVE_TIMEOUT_S of the last command frame; hoist stops."""
+    time.sleep(0.1)  # frames still in flight when the process died
     cmds = tap.named("HOIST_CMD")
-    before = [f for f in cmds if f.wall_s <= wall_cut_s]
-    assert before, "the gateway never commanded the hoist"
-    t_last = before[-1].rig_t
+    assert cmds, "the gateway never commanded the hoist"
+    t_last = cmds[-1].rig_t
     wait_until(lambda: any(f.signals and int(f.signals["fault"]) & COMM_TIMEOUT_BIT and f.rig_t > t_last
                            for f in tap.named("TOPDRIVE_STATUS", wall_cut_s)), 10.0, "comm_timeout on the bus")
     time.sleep(0.5)  # let the top drive ramp down on the bus

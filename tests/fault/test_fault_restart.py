@@ -1,0 +1,127 @@
+"""Restarts that need no operator (simrig) and the one that must wait for an explicit reset (e-stop).
+
+* simrig SIGKILL + restart on the same port (a power-cycled rig): the gateway reports the CAN
+  outage, reconnects, notices the rig clock restarted, safe-stops; the controller re-tags and
+  drills again -- automatic, because nothing latched is lost.
+* e-stop (``cmd/estop``) while drilling: both axes stop, and nothing moves again by itself --
+  not after waiting, not after the controller notices -- until an explicit ``cmd/reset``.
+* e-stop, then the gateway restarts: the latch must survive (see the xfail below).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable
+
+import pytest
+
+from gateway.config import Limits
+from gateway.payload import EstopCommand, ResetCommand
+from tests.fault.harness import CanTap, RigProcesses, report, wait_until
+
+pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]
+
+LIMITS = Limits()
+
+
+def test_simrig_restart_while_drilling(make_rig: Callable[..., RigProcesses]) -> None:
+    rig = make_rig()
+    rig.wait_drilling()
+    assert rig.simrig is not None and rig.tap is not None
+    tel = rig.telemetry
+    wall_cut = time.monotonic()
+    rig.simrig.send(signal.SIGKILL)
+    rig.simrig.kill()
+    rig.tap.close()
+    wait_until(lambda: tel.gateway_state().get("state") == "LINK_LOST", 10.0, "LINK_LOST after the rig died")
+    lost_wall = next(w for w, st in tel.gateway_states if w >= wall_cut and st.get("state") == "LINK_LOST")
+    wait_until(lambda: tel.controller_phase() == "halted", 10.0, "the controller to halt")
+    report("simrig SIGKILL: gateway reports the CAN outage", (lost_wall - wall_cut) * rig.opts.speed,
+           "LINK_LOST (wall delay x speed); controller halts")
+
+    rig.start_simrig()
+    rig.tap = CanTap(rig.sim_url, rig.codec)
+    wait_until(lambda: tel.gateway_state().get("can", {}).get("link_up") is True, 15.0, "the gateway to reconnect")
+    m = rig.wait_drilling(timeout_s=60.0)
+    back = tel.gateway_state()
+    assert back["can"]["reconnects"] >= 1 and back["can_outages"][-1]["end_s"] is not None
+    report("simrig restart (rig clock from 0)", m.t,
+           f"gateway reconnects ({back['can']['reconnects']}), controller re-tags and drills again (automatic)")
+
+
+def send_estop(rig: RigProcesses, active: bool, seq: int) -> None:
+    rig.telemetry.put(rig.keys.cmd_estop, EstopCommand(active, seq, rig.telemetry.rig_t()).to_payload())
+
+
+def send_reset(rig: RigProcesses, seq: int) -> None:
+    rig.telemetry.put(rig.keys.cmd_reset, ResetCommand(seq, rig.telemetry.rig_t()).to_payload())
+
+
+def hoist_enabled_after(rig: RigProcesses, wall_s: float) -> list[float]:
+    assert rig.tap is not None
+    return [f.rig_t for f in rig.tap.named("HOIST_CMD", wall_s) if f.signals and f.signals["enable"] >= 0.5]
+
+
+def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -> None:
+    rig = make_rig()
+    tel = rig.telemetry
+    rig.wait_drilling()
+    t_estop = tel.rig_t()
+    wall_estop = time.monotonic()
+    for seq in range(1, 4):  # the first put after discovery can be lost; repeats are harmless
+        send_estop(rig, True, seq)
+    wait_until(lambda: any(m.state == "ESTOP" for m in tel.meas_between(t_estop)), 5.0, "ESTOP in meas")
+    stop = next(m for m in tel.meas_between(t_estop) if m.state == "ESTOP")
+    report("cmd/estop while drilling", stop.t - t_estop, "ESTOP: hoist quick stop (enable 0), top drive stop")
+    time.sleep(0.3)  # frames in flight
+    wall_settled = time.monotonic()
+    rig.wait_rig_time(5.0)
+    assert tel.latest_meas().state == "ESTOP"  # type: ignore[union-attr]
+    assert tel.controller_phase() == "halted"
+    assert not hoist_enabled_after(rig, wall_settled), "a drive was enabled while e-stopped"
+    # Releasing the e-stop alone does not restart anything either.
+    send_estop(rig, False, 10)
+    rig.wait_rig_time(1.0)
+    assert tel.latest_meas().state == "ESTOP"  # type: ignore[union-attr]
+    t_reset = tel.rig_t()
+    wall_reset = time.monotonic()
+    for seq in range(11, 14):
+        send_reset(rig, seq)
+    wait_until(lambda: tel.gateway_state().get("state") != "ESTOP", 10.0, "the gateway to leave ESTOP on cmd/reset")
+    wait_until(lambda: tel.controller_phase() not in ("halted", "wait_gateway"), 20.0, "the controller to resume")
+    rig.wait_rig_time(5.0)
+    after = [s["state"] for s in tel.gateway_states_since(wall_reset)]
+    # The resumed controller re-approaches a bit that the e-stop left on bottom: the gateway's
+    # WOB limit must hold in velocity mode too.
+    wob_max = max(m.wob_filt_kg for m in tel.meas_between(t_reset))
+    assert wob_max <= LIMITS.max_wob_kg, f"filtered WOB reached {wob_max:.1f} kg after the reset"
+    report("e-stop: wait for an explicit cmd/reset", None,
+           f"ESTOP held {t_reset - stop.t:.1f} s rig (released too) without motion; cmd/reset -> "
+           f"{' -> '.join(dict.fromkeys(after))}, controller resumed ({tel.controller_phase()}), "
+           f"max WOB after reset {wob_max:.1f} kg")
+    assert wall_estop < wall_settled
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: the cmd/estop latch lives only in the gateway's memory; a restarted "
+                                       "gateway starts IDLE and the controller resumes drilling without cmd/reset")
+def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProcesses]) -> None:
+    rig = make_rig()
+    tel = rig.telemetry
+    rig.wait_drilling()
+    t_estop = tel.rig_t()
+    for seq in range(1, 4):
+        send_estop(rig, True, seq)
+    wait_until(lambda: any(m.state == "ESTOP" for m in tel.meas_between(t_estop)), 5.0, "ESTOP in meas")
+    assert rig.gateway is not None
+    rig.gateway.send(signal.SIGKILL)
+    rig.gateway.kill()
+    wall_restart = time.monotonic()
+    rig.start_gateway()
+    rig.wait_rig_time(10.0)
+    states = {s["state"] for s in tel.gateway_states_since(wall_restart)}
+    enabled = hoist_enabled_after(rig, wall_restart)
+    report("e-stop, then gateway restart", None,
+           f"new gateway states {sorted(states)}; hoist enabled in {len(enabled)} frames without cmd/reset")
+    assert states <= {"ESTOP"}, f"the restarted gateway left the e-stop: {sorted(states)}"
+    assert not enabled
