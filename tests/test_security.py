@@ -405,7 +405,7 @@ def test_e2e_only_the_controller_identity_can_tare(live_rig: LiveRig) -> None:
 
 
 #: Wall time the real controller process runs in the end-to-end test, s.
-CONTROLLER_RUN_S = 6.0
+CONTROLLER_RUN_S = 4.0
 
 
 def run_controller(rig: SecureRig, identity: str) -> subprocess.CompletedProcess[str]:
