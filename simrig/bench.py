@@ -103,7 +103,7 @@ def make_run_dir(out_dir: Path) -> Path:
 
 
 #: Simulation speed per doubling of the gateway's rig-time timeouts (see gateway_config_text).
-TIMEOUT_SPEED_SCALE = 4.0
+TIMEOUT_SPEED_SCALE = 2.0
 
 
 def gateway_config_text(rig: LabRigConfig, speed: float) -> str:

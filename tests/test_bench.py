@@ -125,7 +125,7 @@ def test_gateway_config_for_the_bench_scales_rig_time_timeouts() -> None:
     fast = tomllib.loads(gateway_config_text(LabRigConfig(), speed=10.0))
     assert slow["loadcell"]["tare_kg"] == LabRigConfig().tare_kg
     assert slow["timeouts"]["command_ttl_s"] == 0.25 and slow["timeouts"]["watchdog_s"] == 0.5
-    assert fast["timeouts"]["command_ttl_s"] == pytest.approx(0.625)
+    assert fast["timeouts"]["command_ttl_s"] == pytest.approx(1.25)
     assert fast["timeouts"]["command_ttl_s"] <= fast["timeouts"]["watchdog_s"]
 
 
