@@ -16,6 +16,7 @@ import threading
 import time
 from dataclasses import asdict
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
 import can
@@ -30,6 +31,7 @@ from gateway.control import WATCHED_FRAMES, ControlCore, CycleResult, DriveComma
 from gateway.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.health import Health
 from gateway.keys import CONTRACT_VERSION, RigKeys
+from gateway.latch import EstopLatchFile
 from gateway.payload import ENCODING, pack
 from gateway.safety import GatewayState
 
@@ -60,7 +62,8 @@ class Gateway:
     QUEUE_SIZE = 10000
 
     def __init__(self, cfg: GatewayConfig, session: zenoh.Session, bus_factory: BusFactory,
-                 codec: RigCodec | None = None, record_path: str | None = None, bus_description: str = "") -> None:
+                 codec: RigCodec | None = None, record_path: str | None = None, bus_description: str = "",
+                 latch_path: str | Path | None = None) -> None:
         self.cfg = cfg
         self.session = session
         self.codec = codec if codec is not None else RigCodec()
@@ -75,6 +78,12 @@ class Gateway:
         self.rx = CounterTracker()
         self.bus_description = bus_description
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
+        self.latch = EstopLatchFile(latch_path) if latch_path is not None else None
+        if self.latch is not None and self.latch.persisted:
+            previous = self.latch.latched_at_start()
+            logger.warning("e-stop latched by a previous run (%s): starting in ESTOP", ", ".join(previous) or "?")
+            self.core.supervisor.on_estop("persisted", 0.0)
+            self.core.decision = self.core.supervisor.decide()
         self._events: queue.Queue[tuple[Event, Any, Any]] = queue.Queue(self.QUEUE_SIZE)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -393,5 +402,7 @@ class Gateway:
         }
 
     def publish_state(self) -> None:
+        if self.latch is not None:
+            self.latch.sync(self.core.decision.state is GatewayState.ESTOP, self.core.decision.reasons)
         self._published_state = self.core.decision.state
         self._pub_state.put(pack(self.state_snapshot()))

@@ -26,6 +26,7 @@ from can.cli import add_bus_arguments, create_bus_from_namespace
 from gateway.config import GatewayConfig, load_config
 from gateway.errors import ConfigError, LinkError, RigbusError
 from gateway.keys import validate_rig_id
+from gateway.latch import default_latch_path
 from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
 
 logger = logging.getLogger(__name__)
@@ -51,6 +52,9 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
                         help="gateway TOML config (limits, gains, timeouts); example: deploy/rig/gateway.toml")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="record every CAN frame received and sent (.blf, .asc, or any python-can log format)")
+    parser.add_argument("--latch-file", metavar="FILE", default=None,
+                        help="persist the e-stop latch here so it survives a restart (default: "
+                             "$STATE_DIRECTORY/gateway-<rig_id>.estop under systemd, else not persisted)")
     parser.add_argument("--duration", type=float, default=None,
                         help="stop after this many wall seconds (default: run until SIGINT/SIGTERM)")
     parser.set_defaults(func=cmd_run)
@@ -117,7 +121,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     with zenoh.open(zconf) as session:
-        gateway = Gateway(cfg, session, bus_factory, record_path=args.record, bus_description=description)
+        latch = args.latch_file or default_latch_path(cfg.rig_id)
+        gateway = Gateway(cfg, session, bus_factory, record_path=args.record, bus_description=description,
+                          latch_path=latch)
         gateway.start()
         try:
             while not stop.is_set():

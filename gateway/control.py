@@ -79,7 +79,7 @@ class ControlCore:
         self.rpm_target = 0.0
         self.rpm_out = 0.0
         self.velocity_out_m_s = 0.0
-        self.decision: SafetyDecision = self.supervisor._decide()
+        self.decision: SafetyDecision = self.supervisor.decide()
         self._reset_cycles = 0
         self._last_auto_reset_s = -float("inf")
         self.auto_resets = 0
@@ -176,7 +176,7 @@ class ControlCore:
             if not self.supervisor.on_reset(t_now, estop_in):
                 logger.warning("cmd/reset ignored: the e-stop interlock is still pressed")
             self._reset_cycles = 1
-        self.decision = self.supervisor._decide()
+        self.decision = self.supervisor.decide()
         return verdict
 
     def _stop_everything(self) -> None:

@@ -181,7 +181,7 @@ class SafetySupervisor:
             if self.state not in (GatewayState.LINK_LOST, GatewayState.ESTOP):
                 self._enter(GatewayState.LINK_LOST, now, ["link_lost"])
             self.conditions = ["link_lost"]
-            return self._decide()
+            return self.decide()
         if self.state is GatewayState.LINK_LOST:
             self._enter(GatewayState.SAFE_STOP, now, ["link_lost"])
         self.conditions = self._conditions(inp)
@@ -195,7 +195,7 @@ class SafetySupervisor:
                 self._enter(GatewayState.SAFE_STOP, now, ["watchdog"])
         if self.state is GatewayState.SAFE_STOP:
             self._advance_safe_stop(inp)
-        return self._decide()
+        return self.decide()
 
     def _advance_safe_stop(self, inp: SafetyInputs) -> None:
         ss = self.cfg.safe_stop
@@ -232,7 +232,7 @@ class SafetySupervisor:
         if self.phase is SafeStopPhase.DONE and not self.conditions:
             self._enter(GatewayState.IDLE, now, [])
 
-    def _decide(self) -> SafetyDecision:
+    def decide(self) -> SafetyDecision:
         st = self.state
         if st is GatewayState.ACTIVE:
             hoist, td = HoistAction.FOLLOW, TopdriveAction.FOLLOW

@@ -70,7 +70,7 @@ class RigHarness:
     """Simulated rig + gateway + client, all in this process, driven step by step."""
 
     def __init__(self, cfg: GatewayConfig | None = None, rig_config: LabRigConfig | None = None, seed: int = 0,
-                 relay: bool = False) -> None:
+                 relay: bool = False, latch_path: str | None = None) -> None:
         self.cfg = cfg or GatewayConfig()
         self.keys = RigKeys(self.cfg.rig_id)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -81,7 +81,8 @@ class RigHarness:
         self.relay = Relay(rig_channel, gw_channel) if relay else None
         self.node_bus = can.Bus(interface="virtual", channel=rig_channel)
         self.node = SimRigNode(self.node_bus, LabRig(rig_config, rng=seed))
-        self.gateway = Gateway(self.cfg, self.gw_session, lambda: can.Bus(interface="virtual", channel=gw_channel))
+        self.gateway = Gateway(self.cfg, self.gw_session, lambda: can.Bus(interface="virtual", channel=gw_channel),
+                               latch_path=latch_path)
         self.meas: list[Measurement] = []
         self.states: list[dict[str, Any]] = []
         self._lock = threading.Lock()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
+from pathlib import Path
 
 import can
 import msgpack
@@ -180,6 +181,28 @@ def test_zenoh_estop_latches_until_reset(rig: RigHarness) -> None:
     rig.hoist(HoistMode.VELOCITY, -0.001)
     rig.step(5, lambda: rig.hoist(HoistMode.VELOCITY, -0.001))
     assert rig.state == "ACTIVE" and rig.node.rig.state.hoist_vel_m_s < 0.0
+
+
+def test_estop_latch_survives_a_gateway_restart(tmp_path: Path) -> None:
+    latch = tmp_path / "gateway-sim0.estop"
+    first = RigHarness(seed=5, latch_path=str(latch))
+    try:
+        first.hoist(HoistMode.VELOCITY, 0.001)
+        first.step(5)
+        first.estop()
+        first.step(2)
+        assert first.state == "ESTOP" and latch.exists()
+    finally:
+        first.close()
+    second = RigHarness(seed=6, latch_path=str(latch))  # a restarted gateway
+    try:
+        assert second.state == "ESTOP" and "estop:persisted" in second.gateway.core.decision.reasons
+        second.step(25, lambda: second.hoist(HoistMode.VELOCITY, 0.001))
+        assert second.state == "ESTOP" and second.node.rig.state.hoist_vel_m_s == 0.0
+        second.reset()
+        assert second.state == "IDLE" and not latch.exists()
+    finally:
+        second.close()
 
 
 def test_interlock_estop_latches_and_reset_needs_release(rig: RigHarness) -> None:
