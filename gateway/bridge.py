@@ -300,9 +300,11 @@ class Gateway:
 
     def _publish_cycle(self, result: CycleResult) -> None:
         commands, meas = result
-        self._send(commands)
+        # meas first: its put costs ~30 us, while the two drive frames cost ~200 us over
+        # python-can-remote; the drives (20 ms cycle, 100 ms timeout) do not notice the 30 us.
         if meas is not None:
             self._pub_meas.put(meas.to_payload())
+        self._send(commands)
         if self.core.decision.state is not self._published_state:
             self.publish_state()
 
