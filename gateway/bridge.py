@@ -187,9 +187,10 @@ class Gateway:
             raise
 
     def check(self) -> None:
-        """Re-raise an exception that stopped the control loop."""
-        if self.exception is not None:
-            raise self.exception
+        """Re-raise an exception that stopped the control loop or the CAN reader."""
+        for exc in (self.exception, self.link.exception):
+            if exc is not None:
+                raise exc
 
     def _dispatch(self, event: Event, a: Any, b: Any) -> None:
         if event is Event.FRAME:

@@ -59,11 +59,12 @@ class CanLink:
         self.recv_failures = 0
         self.open_failures = 0
         self.error_frames = 0
+        self.exception: BaseException | None = None
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
         """Open the bus (retrying in the background if that fails) and start reading."""
-        self._thread = threading.Thread(target=self._run, name="gateway-can-reader", daemon=True)
+        self._thread = threading.Thread(target=self._run_guarded, name="gateway-can-reader", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -115,6 +116,15 @@ class CanLink:
         self.up = False
         logger.error("CAN link lost: %s", cause)
         self._on_link(False, cause)
+
+    def _run_guarded(self) -> None:
+        try:
+            self._run()
+        except BaseException as e:  # stored for Gateway.check(), as python-can's Notifier does
+            self.exception = e
+            self.up = False
+            logger.exception("CAN reader thread died")
+            raise
 
     def _run(self) -> None:
         while not self._stop.is_set():
