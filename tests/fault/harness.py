@@ -485,6 +485,7 @@ class RigProcesses:
         self.gateway = Proc("gateway", [PYTHON, "-m", "gateway", "run", "-i", "remote", "-c", self.gateway_can_url,
                                         "-e", self.router, "-l", loopback(), "--rig-id", self.rig_id,
                                         "--config", str(self.dir / "gateway.toml"),
+                                        "--latch-file", str(self.dir / "gateway.estop"),
                                         "--duration", str(self.opts.max_wall_s)], self.dir).start()
         if wait:
             n = len(self.telemetry.gateway_states)

@@ -5,7 +5,8 @@
   drills again -- automatic, because nothing latched is lost.
 * e-stop (``cmd/estop``) while drilling: both axes stop, and nothing moves again by itself --
   not after waiting, not after the controller notices -- until an explicit ``cmd/reset``.
-* e-stop, then the gateway restarts: the latch must survive (see the xfail below).
+* e-stop, then the gateway restarts: the latch must survive (``--latch-file``, as deployed with
+  systemd's StateDirectory), so the restarted gateway starts in ESTOP and the controller waits.
 """
 
 from __future__ import annotations
@@ -103,8 +104,6 @@ def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -
     assert wall_estop < wall_settled
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the cmd/estop latch lives only in the gateway's memory; a restarted "
-                                       "gateway starts IDLE and the controller resumes drilling without cmd/reset")
 def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProcesses]) -> None:
     rig = make_rig()
     tel = rig.telemetry
