@@ -208,7 +208,7 @@ class ControllerLoop:
                                                                          Phase.WAIT_GATEWAY)
                                                   or now > stop_deadline):
                     break
-                if self._exit_when_done and self.program.phase is Phase.DONE:
+                if self._exit_when_done and (self.program.phase is Phase.DONE or self.gave_up):
                     break
                 cmd = self._drain(now)
                 self._supervise(time.monotonic())
@@ -324,6 +324,11 @@ class ControllerLoop:
             logger.info("gateway healthy again: re-tagging (resume %d)", self.stats.resumes)
             self.program.restart_seeker()
             self.program.gateway_ready()
+
+    @property
+    def gave_up(self) -> bool:
+        """Halted with every resume used: the controller will not command again."""
+        return self.program.phase is Phase.HALTED and self.stats.resumes >= self._max_resumes
 
     def _lost(self, reason: str) -> None:
         self._was_unhealthy = True

@@ -31,13 +31,14 @@ class LoopRig:
     #: Longest wall wait for the controller to handle one measurement, s.
     STEP_WAIT_S = 0.05
 
-    def __init__(self) -> None:
+    def __init__(self, **loop_options: Any) -> None:
         # Generous rig-time timeouts: the test thread and the loop thread share one GIL.
         cfg = replace(GatewayConfig(), timeouts=Timeouts(watchdog_s=2.0, command_ttl_s=1.0, future_tolerance_s=0.5))
         self.rig = RigHarness(cfg, seed=3)
         self.rig.gateway.core.tare_kg = 30.0  # the simulated frame weight, as the bench configures it
         self.program = build_program(ControllerConfig())
-        self.loop = ControllerLoop(self.rig.client, self.rig.keys, self.program, state_hz=20.0, meas_timeout_s=2.0)
+        self.loop = ControllerLoop(self.rig.client, self.rig.keys, self.program, state_hz=20.0, meas_timeout_s=2.0,
+                                   **loop_options)
         self.loop.GATEWAY_STATE_TIMEOUT_S = 1.0
         self.states: list[dict[str, Any]] = []
         self._sub = self.rig.client.declare_subscriber(self.rig.keys.state_controller, self._on_state)
@@ -157,6 +158,17 @@ def test_stop_request_finishes_the_program(loop_rig: LoopRig) -> None:
     assert lr.result is not None and lr.result.phase is Phase.DONE
     st = lr.rig.node.rig.state
     assert not st.on_bottom and abs(st.rpm_true) < 2.0
+
+
+def test_exits_when_halted_with_no_resumes_left() -> None:
+    lr = LoopRig(max_resumes=0, exit_when_done=True)
+    try:
+        lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
+        lr.rig.estop(True)
+        lr.step_until(lambda: not lr.thread.is_alive(), max_steps=500)
+        assert lr.result is not None and lr.result.phase is Phase.HALTED and lr.loop.gave_up
+    finally:
+        lr.close()
 
 
 @pytest.mark.parametrize(
