@@ -18,9 +18,10 @@ import pytest
 import zenoh
 from gateway_rig import RigHarness
 
-from controller.loop import ControllerLoop, gateway_health, status_payload
+from controller.loop import ControllerLoop
 from controller.program import Phase, ProgramStatus
 from controller.runconfig import ControllerConfig, build_program
+from controller.state_contract import gateway_health, status_payload
 from gateway.config import GatewayConfig, Timeouts
 from gateway.payload import ENCODING, telemetry
 
