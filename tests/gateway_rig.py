@@ -155,13 +155,16 @@ class RigHarness:
         raise AssertionError(f"no reply from {key}")
 
     def latest_state(self) -> dict[str, Any]:
+        """Publish ``state/gateway`` now and return that very sample as the client received it."""
         self.gateway.publish_state()
-        n = len(self.states)
-        deadline = time.monotonic() + 2.0
-        while len(self.states) == n and time.monotonic() < deadline:
+        seq = self.gateway._state_seq
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self.states and self.states[-1]["seq"] >= seq:
+                    return self.states[-1]
             time.sleep(0.001)
-        with self._lock:
-            return self.states[-1]
+        raise AssertionError(f"state/gateway seq {seq} never arrived")
 
     # --- stepping -------------------------------------------------------------------------------
     def step(self, n: int = 1, every: Callable[[], None] | None = None, every_steps: int = 5) -> None:

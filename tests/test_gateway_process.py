@@ -154,7 +154,7 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
     can_url = f"ws://127.0.0.1:{can_port}/"
     endpoint = f"tcp/127.0.0.1:{z_port}"
     record = workdir / "gateway.blf"
-    sim = spawn(["-m", "simrig", "run", "--serve-can", f"127.0.0.1:{can_port}", "--speed", "4", "--seed", "7"],
+    sim = spawn(["-m", "simrig", "run", "--serve-can", f"127.0.0.1:{can_port}", "--speed", "2", "--seed", "7"],
                 workdir / "simrig.log")
     gw = None
     client = None
@@ -177,7 +177,9 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
             client.topdrive(200.0)
 
         t0 = client.t
-        client.run_until(lambda: not client.t < t0 + 25.0, rig_s=30.0, every=hold)
+        client.run_until(lambda: not client.t < t0 + 25.0, rig_s=30.0, every=hold, period_rig_s=0.05)
+        states = {m.state for m in client.meas if m.t > t0}
+        assert states == {"ACTIVE"}, f"the command stream was interrupted (a loaded machine?): {states}"
         window = [m for m in client.meas if m.t > t0 + 15.0]
         wob_filt = np.array([m.wob_filt_kg for m in window])
         assert abs(wob_filt - 20.0).max() < 2.0
@@ -280,6 +282,7 @@ def test_remote_can_server_killed_safe_stop_reconnect_recovery(workdir: Path) ->
         wait_port(can_port)
         with contextlib.suppress(OSError):  # python-can-remote cannot say goodbye to a dead server
             node_bus.shutdown()
+        can.BusABC.shutdown(node_bus)  # mark it shut down, so its __del__ does not try again
         node_bus = can.Bus(interface="remote", channel=can_url)
         node.bus = node_bus  # the rig side reconnects (python-can-remote clients never do)
         deadline = time.monotonic() + 20
