@@ -19,11 +19,15 @@ import pytest
 
 from gateway.config import Limits
 from gateway.payload import EstopCommand, ResetCommand
+from simrig.labconfig import LabRigConfig
+from simrig.node import SimRigNode
 from tests.fault.harness import CanTap, RigProcesses, report, wait_until
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]
 
 LIMITS = Limits()
+RIG = LabRigConfig()
+TAG_SPEED_M_S = 0.005  # tests/fault/harness.py CONTROLLER_TOML
 
 
 def test_simrig_restart_while_drilling(make_rig: Callable[..., RigProcesses]) -> None:
@@ -93,14 +97,16 @@ def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -
     wait_until(lambda: tel.controller_phase() not in ("halted", "wait_gateway"), 20.0, "the controller to resume")
     rig.wait_rig_time(5.0)
     after = [s["state"] for s in tel.gateway_states_since(wall_reset)]
-    # The resumed controller re-approaches a bit that the e-stop left on bottom: the gateway's
-    # WOB limit must hold in velocity mode too.
+    # The resumed controller re-approaches (tag speed, velocity mode) a bit the e-stop left on
+    # bottom: the gateway stops lowering at limits.max_wob_kg in velocity mode too. The hoist's
+    # velocity lag (tau) plus one rig cycle let the WOB overshoot by v * k * (tau + cycle).
+    lag_kg = TAG_SPEED_M_S * RIG.stiffness_kg_m * (RIG.hoist_tau_s + SimRigNode.STEP_S)
     wob_max = max(m.wob_filt_kg for m in tel.meas_between(t_reset))
-    assert wob_max <= LIMITS.max_wob_kg, f"filtered WOB reached {wob_max:.1f} kg after the reset"
+    assert wob_max <= LIMITS.max_wob_kg + lag_kg, f"filtered WOB reached {wob_max:.1f} kg after the reset"
     report("e-stop: wait for an explicit cmd/reset", None,
            f"ESTOP held {t_reset - stop.t:.1f} s rig (released too) without motion; cmd/reset -> "
            f"{' -> '.join(dict.fromkeys(after))}, controller resumed ({tel.controller_phase()}), "
-           f"max WOB after reset {wob_max:.1f} kg")
+           f"max WOB after reset {wob_max:.1f} kg (limit {LIMITS.max_wob_kg:g} + hoist lag {lag_kg:.0f})")
     assert wall_estop < wall_settled
 
 
