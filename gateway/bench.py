@@ -1,8 +1,10 @@
 """Gateway benchmark: command->CAN and CAN->meas latency vs raw Zenoh and CAN baselines, lossless rate.
 
 All in one run, on loopback: a python-can-remote server process (virtual bus), a
-``python -m gateway run`` process, and this process playing both the rig (RIG_CLOCK and status
-frames on the bus) and the controller (Zenoh commands, ``meas`` subscriber). Measured:
+``python -m gateway run`` process, this process playing the rig (RIG_CLOCK and status frames)
+and the controller (Zenoh commands), and for each latency a receiving process
+(:mod:`gateway.bench_sink`) that stamps arrivals on the shared monotonic clock, so no path is
+measured inside a busy process. Measured:
 
 * ``baseline_zenoh``: put -> subscriber callback, this process -> a helper process (no gateway)
 * ``baseline_can``: send -> recv between python-can-remote clients in two processes (no gateway)
@@ -18,13 +20,15 @@ the sum of the two baselines. Every loop is bounded in count and wall time.
 from __future__ import annotations
 
 import argparse
+import json
 import socket
+import struct
 import subprocess
 import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -32,14 +36,18 @@ import can
 import numpy as np
 import zenoh
 
+from gateway.bench_sink import READY_ID, STAMP_ID, STOP_ID
 from gateway.codec import RigCodec, TxCounter
-from gateway.errors import FrameError
 from gateway.keys import RigKeys
 from gateway.payload import ENCODING, HoistCommand, HoistMode, Measurement
 from gateway.zenoh_args import make_config
 
 #: Frames of one simulated rig step, the last one triggers the gateway's cycle.
 STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+#: Samples dropped at the start of every latency measurement (discovery, first-use costs).
+WARMUP = 20
+#: Pause between two latency samples, s.
+PACE_S = 0.002
 #: Step rates tried for the lossless-rate search, steps/s.
 RATES_STEPS_S = (50, 100, 200, 400, 800, 1600)
 
@@ -87,31 +95,6 @@ def _stats_ms(samples_s: list[float]) -> dict[str, float]:
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "n": int(a.size)}
 
 
-class _Arrivals:
-    """Zenoh callback that stamps arrival times (perf_counter) keyed by a value from the payload."""
-
-    def __init__(self, key_of: Any) -> None:
-        self.key_of = key_of
-        self.times: dict[Any, float] = {}
-        self.cond = threading.Condition()
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        now = time.perf_counter()
-        key = self.key_of(sample.payload.to_bytes())
-        with self.cond:
-            self.times.setdefault(key, now)
-            self.cond.notify_all()
-
-    def wait(self, key: Any, timeout_s: float) -> float | None:
-        deadline = time.perf_counter() + timeout_s
-        with self.cond:
-            while key not in self.times:
-                left = deadline - time.perf_counter()
-                if left <= 0 or not self.cond.wait(left):
-                    return self.times.get(key)
-            return self.times[key]
-
-
 class _Rig:
     """This process as the rig: sends rig steps on its own bus client (background or on demand)."""
 
@@ -151,159 +134,145 @@ class _Rig:
             self._thread.join(timeout=2.0)
 
 
-def _sink_main(kind: str, where: str, samples: int) -> None:
-    """Helper process of the baselines: receive ``samples`` stamped messages, report one-way latencies.
+class _Sink:
+    """A :mod:`gateway.bench_sink` process; ``with`` waits until it is ready, :meth:`result` collects."""
 
-    ``time.perf_counter`` is CLOCK_MONOTONIC on Linux, shared by all processes, so a stamp taken
-    by the sender and the arrival time taken here give the one-way latency across processes.
-    Reports a JSON list of seconds on stdout (the only output of this helper).
-    """
-    import json
-    import struct
-
-    out: list[float] = []
-    done = threading.Event()
-    if kind == "zenoh":
-        def on_sample(sample: zenoh.Sample) -> None:
-            now = time.perf_counter()
-            out.append(now - struct.unpack("<d", sample.payload.to_bytes()[:8])[0])
-            if len(out) >= samples:
-                done.set()
-
-        with zenoh.open(make_config(connect=[where])) as session:
-            sub = session.declare_subscriber("bench/baseline", on_sample)
-            session.put("bench/ready", b"1")
-            ready_pub = session.declare_publisher("bench/ready")
-            deadline = time.monotonic() + 60.0
-            while not done.wait(0.2) and time.monotonic() < deadline:
-                ready_pub.put(b"1")
-            sub.undeclare()
-            ready_pub.undeclare()
-    else:
-        bus = can.Bus(interface="remote", channel=where)
-        try:
-            bus.send(can.Message(arbitration_id=0x7F1, data=b"ready", is_extended_id=False))
-            deadline = time.monotonic() + 60.0
-            while len(out) < samples and time.monotonic() < deadline:
-                msg = bus.recv(0.5)
-                if msg is not None and msg.arbitration_id == 0x7F0:
-                    out.append(time.perf_counter() - struct.unpack("<d", bytes(msg.data))[0])
-        finally:
-            bus.shutdown()
-    sys.stdout.write(json.dumps(out))
-
-
-def _run_sink(kind: str, where: str, samples: int, send: Any, ready: Any) -> list[float]:
-    """Start the sink process, wait until it is ready, call ``send(i)`` per sample, collect its report."""
-    import json
-
-    code = f"from gateway.bench import _sink_main; _sink_main({kind!r}, {where!r}, {samples})"
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
+    def __init__(self, kind: str, where: str, expected: int, ready: Callable[[float], bool]) -> None:
+        code = f"from gateway.bench_sink import main; main({kind!r}, {where!r}, {expected})"
+        self.proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL)
+        self.kind = kind
         if not ready(20.0):
-            raise TimeoutError(f"the {kind} baseline sink did not come up")
-        for i in range(samples + 200):  # extra sends cover any lost after discovery
-            send(i)
-            time.sleep(0.002)
-            if proc.poll() is not None:
-                break
-        stdout, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=5)
-    return list(json.loads(stdout or b"[]"))[20:]  # drop the warm-up
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+            raise TimeoutError(f"the {kind} sink did not come up")
+
+    def result(self, stop: Callable[[], None]) -> dict[str, Any]:
+        try:
+            for _ in range(20):
+                if self.proc.poll() is not None:
+                    break
+                stop()
+                time.sleep(0.1)
+            stdout, _ = self.proc.communicate(timeout=30)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        return dict(json.loads(stdout or b"{}"))
+
+
+def _zenoh_ready(session: zenoh.Session) -> tuple[Callable[[float], bool], Any]:
+    event = threading.Event()
+    sub = session.declare_subscriber("bench/ready", lambda sample: event.set())
+    return event.wait, sub
+
+
+def _can_ready(bus: can.BusABC) -> Callable[[float], bool]:
+    def ready(timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = bus.recv(0.2)
+            if msg is not None and msg.arbitration_id == READY_ID:
+                return True
+        return False
+    return ready
+
+
+def _can_stop(bus: can.BusABC) -> Callable[[], None]:
+    return lambda: bus.send(can.Message(arbitration_id=STOP_ID, data=b"stop", is_extended_id=False))
 
 
 def _baseline_zenoh(endpoint_port: int, samples: int) -> list[float]:
-    import struct
-
     ep = f"tcp/127.0.0.1:{endpoint_port}"
     with zenoh.open(make_config(listen=[ep])) as session:
-        ready = threading.Event()
-        sub = session.declare_subscriber("bench/ready", lambda sample: ready.set())
+        ready, ready_sub = _zenoh_ready(session)
         pub = session.declare_publisher("bench/baseline", express=True,
                                         congestion_control=zenoh.CongestionControl.BLOCK)
         try:
-            return _run_sink("zenoh", ep, samples + 20,
-                             lambda i: pub.put(struct.pack("<d", time.perf_counter())), ready.wait)
+            sink = _Sink("zenoh-stamp", ep, samples + WARMUP, ready)
+            for _ in range(samples + WARMUP + 100):  # extra puts cover any lost right after discovery
+                pub.put(struct.pack("<d", time.perf_counter()))
+                time.sleep(PACE_S)
+                if sink.proc.poll() is not None:
+                    break
+            return list(sink.result(lambda: session.put("bench/stop", b"1"))["latencies"])[WARMUP:]
         finally:
-            sub.undeclare()
+            ready_sub.undeclare()
             pub.undeclare()
 
 
 def _baseline_can(url: str, samples: int) -> list[float]:
-    import struct
-
     bus = can.Bus(interface="remote", channel=url)
-
-    def ready(timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            msg = bus.recv(0.5)
-            if msg is not None and msg.arbitration_id == 0x7F1:
-                return True
-        return False
-
-    def send(i: int) -> None:
-        bus.send(can.Message(arbitration_id=0x7F0, data=struct.pack("<d", time.perf_counter()), is_extended_id=False))
-
     try:
-        return _run_sink("can", url, samples + 20, send, ready)
+        sink = _Sink("can-stamp", url, samples + WARMUP, _can_ready(bus))
+        for _ in range(samples + WARMUP):
+            bus.send(can.Message(arbitration_id=STAMP_ID, data=struct.pack("<d", time.perf_counter()),
+                                 is_extended_id=False))
+            time.sleep(PACE_S)
+        return list(sink.result(_can_stop(bus))["latencies"])[WARMUP:]
     finally:
         bus.shutdown()
 
 
-def _cmd_to_can(client: zenoh.Session, keys: RigKeys, rig: _Rig, watch: can.BusABC, codec: RigCodec,
-                samples: int) -> list[float]:
-    hoist_id = codec.frame_id("HOIST_CMD")
+def _paired(sent: dict[float, float], arrivals: list[list[float]]) -> list[float]:
+    """Latencies of the sends that arrived, in send order, without the warm-up."""
+    got = {round(k, 7): t for k, t in arrivals}
+    keys = sorted(sent, key=sent.__getitem__)[WARMUP:]
+    return [got[k] - sent[k] for k in keys if k in got]
+
+
+def _cmd_to_can(client: zenoh.Session, keys: RigKeys, rig: _Rig, url: str, samples: int) -> list[float]:
     pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
                                    congestion_control=zenoh.CongestionControl.BLOCK)
-    out = []
+    watch = can.Bus(interface="remote", channel=url)
+    sent: dict[float, float] = {}
     try:
-        for i in range(samples + 20):
-            velocity = round(((i % 200) - 100) * 1e-5, 7) or 1e-7  # distinct from its neighbours
+        sink = _Sink("hoist", url, samples + WARMUP, _can_ready(watch))
+        for i in range(samples + WARMUP):
+            velocity = round((i + 1) * 1e-6, 7)  # distinct per sample, never 0 (the idle value)
             cmd = HoistCommand(HoistMode.VELOCITY, i + 1, round(rig.t_s, 3), velocity_m_s=velocity)
-            t0 = time.perf_counter()
-            pub.put(cmd.to_payload())
-            deadline = t0 + 0.5
-            while time.perf_counter() < deadline:
-                msg = watch.recv(0.5)
-                if msg is None or msg.arbitration_id != hoist_id:
-                    continue
-                try:
-                    frame = codec.decode_message(msg)
-                except FrameError:
-                    continue
-                if abs(frame.signals["velocity_setpoint"] - velocity) < 5e-8:
-                    if i >= 20:
-                        out.append(time.perf_counter() - t0)
-                    break
-            time.sleep(0.002)
+            payload = cmd.to_payload()
+            sent[velocity] = time.perf_counter()
+            pub.put(payload)
+            time.sleep(PACE_S)
+        return _paired(sent, sink.result(_can_stop(watch))["arrivals"])
     finally:
         pub.undeclare()
-    return out
+        watch.shutdown()
 
 
-def _can_to_meas(arrivals: _Arrivals, rig: _Rig, samples: int) -> list[float]:
-    out = []
-    for i in range(samples + 20):
-        hookload = 30.0 + (i % 500) * 0.1 + 0.05
-        t0 = rig.step(hookload)
-        t1 = arrivals.wait(round(hookload, 3), 0.5)
-        if t1 is not None and i >= 20:
-            out.append(t1 - t0)
-        time.sleep(0.002)
-    return out
+def _can_to_meas(client: zenoh.Session, endpoint: str, rig: _Rig, samples: int) -> list[float]:
+    ready, ready_sub = _zenoh_ready(client)
+    sent: dict[float, float] = {}
+    try:
+        sink = _Sink("meas", endpoint, samples + WARMUP, ready)
+        for i in range(samples + WARMUP):
+            hookload = round(30.0 + (i + 1) * 0.01, 3)
+            sent[hookload] = rig.step(hookload)
+            time.sleep(PACE_S)
+        return _paired(sent, sink.result(lambda: client.put("bench/stop", b"1"))["arrivals"])
+    finally:
+        ready_sub.undeclare()
 
 
-def _lossless_rate(arrivals: _Arrivals, rig: _Rig, rate_seconds: float) -> tuple[float, list[dict[str, Any]]]:
+def _lossless_rate(client: zenoh.Session, keys: RigKeys, rig: _Rig, rate_seconds: float
+                   ) -> tuple[float, list[dict[str, Any]]]:
+    seen: set[float] = set()
+    sub = client.declare_subscriber(
+        keys.meas, lambda sample: seen.add(round(Measurement.from_payload(sample.payload.to_bytes()).hookload_kg, 3)))
+    try:
+        return _rate_search(seen, rig, rate_seconds)
+    finally:
+        sub.undeclare()
+
+
+def _rate_search(seen: set[float], rig: _Rig, rate_seconds: float) -> tuple[float, list[dict[str, Any]]]:
     best = 0.0
     table = []
     for rate in RATES_STEPS_S:
         n = max(10, int(rate * rate_seconds))
-        with arrivals.cond:
-            arrivals.times.clear()
+        seen.clear()
         values = []
         start = time.perf_counter()
         for i in range(n):
@@ -314,9 +283,11 @@ def _lossless_rate(arrivals: _Arrivals, rig: _Rig, rate_seconds: float) -> tuple
             if delay > 0:
                 time.sleep(delay)
         achieved = n / (time.perf_counter() - start)
-        arrivals.wait(values[-1], 1.0)
+        deadline = time.monotonic() + 1.5
+        while values[-1] not in seen and time.monotonic() < deadline:
+            time.sleep(0.01)
         time.sleep(0.2)
-        received = sum(1 for v in values if v in arrivals.times)
+        received = sum(1 for v in values if v in seen)
         lossless = received == n
         table.append({"steps_s": rate, "frames_s": round(achieved * len(STEP_FRAMES)), "sent": n,
                       "received": received, "lossless": lossless})
@@ -344,26 +315,20 @@ def run_bench(samples: int = 400, rate_seconds: float = 1.0, gateway_cmd: tuple[
             _wait_port(z_port)
             keys = RigKeys()
             rig_bus = can.Bus(interface="remote", channel=url)
-            watch = can.Bus(interface="remote", channel=url)
             rig = _Rig(rig_bus, codec)
             try:
                 with zenoh.open(make_config(connect=[endpoint])) as client:
-                    meas = _Arrivals(lambda data: round(Measurement.from_payload(data).hookload_kg, 3))
-                    subs = [client.declare_subscriber(keys.meas, meas)]
                     rig.start()
                     time.sleep(1.0)  # discovery, first cycles
-                    results["cmd_to_can"] = _stats_ms(_cmd_to_can(client, keys, rig, watch, codec, samples))
+                    results["cmd_to_can"] = _stats_ms(_cmd_to_can(client, keys, rig, url, samples))
                     rig.stop()
-                    results["can_to_meas"] = _stats_ms(_can_to_meas(meas, rig, samples))
-                    best, table = _lossless_rate(meas, rig, rate_seconds)
+                    results["can_to_meas"] = _stats_ms(_can_to_meas(client, endpoint, rig, samples))
+                    best, table = _lossless_rate(client, keys, rig, rate_seconds)
                     results["rate_search"] = table
                     results["max_lossless_fps"] = round(best)
-                    for sub in subs:
-                        sub.undeclare()
             finally:
                 rig.stop()
                 rig_bus.shutdown()
-                watch.shutdown()
     base_p99 = results["baseline_zenoh"]["p99"] + results["baseline_can"]["p99"]
     base_p50 = results["baseline_zenoh"]["p50"] + results["baseline_can"]["p50"]
     flat = {
