@@ -124,19 +124,30 @@ def format_table(rows: list[FaultRow]) -> str:
 class Proc:
     """One subprocess with its output in a log file."""
 
-    def __init__(self, name: str, argv: list[str], log_dir: Path) -> None:
+    def __init__(self, name: str, argv: list[str], log_dir: Path, split_stdout: bool = False) -> None:
         self.name = name
         self.argv = argv
-        self.log_path = log_dir / f"{name}-{uuid.uuid4().hex[:6]}.log"
+        tag = uuid.uuid4().hex[:6]
+        self.log_path = log_dir / f"{name}-{tag}.log"
+        #: With ``split_stdout``, stdout goes here (e.g. a JSON result) and only stderr to the log.
+        self.stdout_path = log_dir / f"{name}-{tag}.out" if split_stdout else None
         self.popen: subprocess.Popen[bytes] | None = None
         self.paused = False
 
     def start(self) -> Proc:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         with open(self.log_path, "wb") as log:
-            self.popen = subprocess.Popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=log,
-                                          stderr=subprocess.STDOUT, env=env)
+            out = open(self.stdout_path, "wb") if self.stdout_path else None  # noqa: SIM115 - closed below
+            try:
+                self.popen = subprocess.Popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=out or log,
+                                              stderr=subprocess.STDOUT if out is None else log, env=env)
+            finally:
+                if out is not None:
+                    out.close()
         return self
+
+    def stdout(self) -> str:
+        return self.stdout_path.read_text(errors="replace") if self.stdout_path else self.log()
 
     @property
     def pid(self) -> int:
@@ -234,13 +245,21 @@ class CanTap:
     #: recv timeout of the reader thread, s (bounds how long close() waits).
     RECV_TIMEOUT_S = 0.05
 
-    def __init__(self, url: str, codec: RigCodec | None = None) -> None:
+    #: Clock entries kept in ``clock_wall_s`` (light mode), most recent.
+    CLOCK_HISTORY = 4096
+
+    def __init__(self, url: str, codec: RigCodec | None = None, keep_frames: bool = True) -> None:
         self.url = url
         self.codec = codec or RigCodec()
         self.bus = can.Bus(interface="remote", channel=url)
+        self.keep_frames = keep_frames
         self.frames: list[TapFrame] = []
+        #: Light mode (``keep_frames=False``): RIG_CLOCK time in rig ms -> wall arrival, bounded.
+        self.clock_wall_s: dict[int, float] = {}
+        self.frame_count = 0
         self.rig_t = 0.0
         self.errors = 0
+        self._clock_id = self.codec.frame_id("RIG_CLOCK")
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="can-tap", daemon=True)
@@ -259,6 +278,18 @@ class CanTap:
             self._add(msg)
 
     def _add(self, msg: can.Message) -> None:
+        self.frame_count += 1
+        if not self.keep_frames:
+            if msg.arbitration_id == self._clock_id:
+                try:
+                    self.rig_t = self.codec.decode_message(msg).signals["time"]
+                except FrameError:
+                    return
+                clocks = self.clock_wall_s
+                clocks[round(self.rig_t * 1000)] = time.monotonic()
+                if len(clocks) > self.CLOCK_HISTORY:
+                    del clocks[next(iter(clocks))]
+            return
         name = signals = counter = None
         try:
             frame = self.codec.decode_message(msg)
@@ -346,6 +377,8 @@ class Telemetry:
             target.append((now, obj))
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        if not self.keep_meas:  # long runs keep no history
+            return
         with self._lock:
             self.commands.append((time.monotonic(), str(sample.key_expr), sample.payload.to_bytes()))
 
@@ -413,6 +446,7 @@ class RigOptions:
     #: Wall-time cap passed to every process (a forgotten process ends on its own).
     max_wall_s: float = 600.0
     keep_meas: bool = True
+    tap_frames: bool = True  # False: the CAN tap keeps only RIG_CLOCK arrival times (long runs)
 
 
 class RigProcesses:
@@ -451,7 +485,7 @@ class RigProcesses:
     # --- starting -------------------------------------------------------------------------------
     def start(self) -> RigProcesses:
         self.start_simrig()
-        self.tap = CanTap(self.sim_url, self.codec)
+        self.tap = CanTap(self.sim_url, self.codec, keep_frames=self.opts.tap_frames)
         if self.opts.transport:
             self.start_transport()
         self.start_gateway()
@@ -499,6 +533,14 @@ class RigProcesses:
                                               "--rig-id", self.rig_id, "--config", str(self.dir / "controller.toml"),
                                               "--duration", str(self.opts.max_wall_s)], self.dir).start()
         return self.controller
+
+    def start_recorder(self, out: Path) -> Proc:
+        """``gateway.telemetry record`` of this rig into ``out`` (stats JSON on its stdout at exit)."""
+        proc = Proc("recorder", [PYTHON, "-m", "gateway.telemetry", "record", "--rig-id", self.rig_id,
+                                 "-e", self.router, "-l", loopback(), "--out", str(out), "--quiet",
+                                 "--duration", str(self.opts.max_wall_s)], self.dir, split_stdout=True).start()
+        self._retire(proc)
+        return proc
 
     # --- waiting --------------------------------------------------------------------------------
     def wait_drilling(self, timeout_s: float = 60.0, min_wob_kg: float = 5.0) -> Measurement:
