@@ -9,7 +9,10 @@ output is a hoist velocity in m/s, positive = down (DBC convention): more WOB wa
   so a long saturation does not wind up.
 * The derivative acts on the measurement, not the error, so setpoint steps do not kick.
 * Torque limit: while the filtered torque exceeds ``max_torque_nm`` the effective WOB setpoint
-  is reduced by ``torque_backoff_kg_per_nm`` per N.m of excess, which backs the bit off.
+  is reduced, PI-wise (as the thesis' reactive constraint handling): ``torque_backoff_kg_per_nm``
+  per N.m of excess plus an integral growing at ``torque_backoff_ki_kg_per_nm_s`` per N.m of
+  excess, released at ``torque_release_kg_s`` once below the limit. The integral makes the limit
+  hold in steady state (torque settles at the limit, not above it).
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class Autodriller:
         self.cfg = cfg
         self.limits = limits
         self._integral_m_s = 0.0
+        self._backoff_i_kg = 0.0
         self._last_wob_kg: float | None = None
         self.components = AutodrillerComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
 
@@ -71,15 +75,26 @@ class Autodriller:
         return min(self.cfg.max_down_m_s, max(-self.cfg.max_up_m_s, v_m_s))
 
     def effective_setpoint(self, wob_sp_kg: float, torque_filt_nm: float) -> tuple[float, float]:
-        """(setpoint after the torque back-off and the WOB limit, back-off in kg)."""
+        """(setpoint after the torque back-off and the WOB limit, back-off in kg); no state change."""
         excess_nm = max(0.0, torque_filt_nm - self.limits.max_torque_nm)
-        backoff_kg = excess_nm * self.cfg.torque_backoff_kg_per_nm
+        backoff_kg = excess_nm * self.cfg.torque_backoff_kg_per_nm + self._backoff_i_kg
         sp = min(self.limits.max_wob_kg, max(0.0, wob_sp_kg - backoff_kg))
         return sp, backoff_kg
+
+    def _update_backoff(self, wob_sp_kg: float, torque_filt_nm: float, dt_s: float) -> None:
+        """Integral part of the torque back-off: grows while over the limit, released slowly below it."""
+        cfg = self.cfg
+        excess_nm = torque_filt_nm - self.limits.max_torque_nm
+        if excess_nm > 0:
+            self._backoff_i_kg += cfg.torque_backoff_ki_kg_per_nm_s * excess_nm * dt_s
+        else:
+            self._backoff_i_kg -= cfg.torque_release_kg_s * dt_s
+        self._backoff_i_kg = min(max(0.0, wob_sp_kg), max(0.0, self._backoff_i_kg))
 
     def step(self, wob_sp_kg: float, wob_filt_kg: float, torque_filt_nm: float, dt_s: float) -> float:
         """One control step; returns the hoist velocity setpoint in m/s (positive = down)."""
         cfg = self.cfg
+        self._update_backoff(wob_sp_kg, torque_filt_nm, dt_s)
         sp, backoff_kg = self.effective_setpoint(wob_sp_kg, torque_filt_nm)
         error = sp - wob_filt_kg
         p = cfg.kp_m_s_per_kg * error

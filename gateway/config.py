@@ -41,7 +41,9 @@ class AutodrillerConfig:
     kd_m_per_kg: float = 0.0  # usually 0: the derivative amplifies WOB noise
     max_down_m_s: float = 0.002  # autodriller output limit, lowering (positive)
     max_up_m_s: float = 0.002  # autodriller output limit, lifting (magnitude)
-    torque_backoff_kg_per_nm: float = 10.0  # WOB setpoint reduction per N.m over the limit
+    torque_backoff_kg_per_nm: float = 10.0  # WOB setpoint reduction per N.m over the limit (P)
+    torque_backoff_ki_kg_per_nm_s: float = 5.0  # ... plus an integral growing this fast per N.m over (I)
+    torque_release_kg_s: float = 1.0  # the integral's release rate once below the limit
 
 
 @dataclass(frozen=True)

@@ -73,3 +73,17 @@ def test_closed_loop_on_a_spring_and_bit_tracks_setpoint(rop_per_kg: float) -> N
         v = ad.step(20.0, wob, 0.0, DT)
         wob = max(0.0, wob + k * (v - rop_per_kg * wob) * DT)
     assert wob == pytest.approx(20.0, abs=0.2)
+
+
+def test_torque_limit_holds_in_closed_loop_with_the_integral_backoff() -> None:
+    """Bit torque 0.14 N.m/kg + 0.2 N.m friction (the lab rig), limit 4 N.m: WOB settles near 27 kg."""
+    limits = Limits(max_torque_nm=4.0)
+    ad = Autodriller(CFG, limits)
+    torque_f = LowPass(0.5)
+    k, wob = 2.0e4, 0.0
+    for _ in range(int(120 / DT)):
+        torque = 0.14 * wob + 0.2
+        v = ad.step(40.0, wob, torque_f.step(torque, DT), DT)
+        wob = max(0.0, wob + k * (v - 3.3e-5 * wob) * DT)
+    assert 0.14 * wob + 0.2 == pytest.approx(4.0, abs=0.1)
+    assert ad.components.torque_backoff_kg == pytest.approx(40.0 - wob, abs=1.0)

@@ -7,6 +7,7 @@ timeout, bad frames, tare and config queryables, liveliness.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Iterator
@@ -71,6 +72,22 @@ def test_wob_mode_tracks_setpoint_steps_in_concrete_a(rig: RigHarness) -> None:
     assert len(rig.meas) >= 0.99 * rig.node.steps  # meas is best effort (DROP), but nearly all arrive
     last = rig.meas[-1]
     assert last.on_bottom and last.state == "ACTIVE" and abs(last.wob_kg - (last.hookload_kg - 30.0)) < 1e-9
+
+
+def test_torque_limit_backs_the_autodriller_off() -> None:
+    cfg = GatewayConfig(limits=dataclasses.replace(GatewayConfig().limits, max_torque_nm=4.0))
+    rig = RigHarness(cfg, seed=8)
+    try:
+        rig.tag_bottom()
+        samples = drill(rig, 40.0, 40.0)  # asks for 40 kg; 4 N.m allows about 27 kg on this bit
+        tail = [s for s in samples if s[0] > samples[-1][0] - 10.0]
+        mean_wob = float(np.mean([s[2] for s in tail]))
+        assert 24.0 < mean_wob < 30.0
+        assert abs(rig.gateway.core.torque_filter.value - 4.0) < 0.3
+        assert rig.gateway.core.autodriller.components.torque_backoff_kg > 8.0
+        assert rig.state == "ACTIVE" and not rig.node.rig.state.stall
+    finally:
+        rig.close()
 
 
 def test_setpoints_are_clamped_and_counted(rig: RigHarness) -> None:
