@@ -69,6 +69,7 @@ class Autodriller:
     def reset(self, output_m_s: float = 0.0) -> None:
         """Restart bumplessly from ``output_m_s`` (e.g. the velocity in use when WOB mode starts)."""
         self._integral_m_s = self._clamp(output_m_s)
+        self._backoff_i_kg = 0.0
         self._last_wob_kg = None
 
     def _clamp(self, v_m_s: float) -> float:

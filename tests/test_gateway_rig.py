@@ -104,6 +104,18 @@ def test_setpoints_are_clamped_and_counted(rig: RigHarness) -> None:
     assert rig.gateway.core.hoist_cmd.wob_kg == lim.max_wob_kg
 
 
+def test_travel_limit_stops_the_hoist(rig: RigHarness) -> None:
+    def up() -> None:
+        rig.hoist(HoistMode.VELOCITY, -0.02)
+    rig.wait_for(lambda: rig.gateway.health.interlock_clamps > 0, steps=3000, every=up)
+    rig.step(50, up)
+    assert rig.gateway.core.velocity_out_m_s == 0.0 and rig.node.rig.state.hoist_vel_m_s == 0.0
+    assert rig.node.rig.state.block_pos_true_m >= rig.cfg.limits.travel_min_m - 1e-3
+    assert rig.state == "ACTIVE"  # an interlock clamp is not a fault
+    rig.step(50, lambda: rig.hoist(HoistMode.VELOCITY, 0.002))  # moving away from the limit is allowed
+    assert rig.node.rig.state.hoist_vel_m_s > 0.0
+
+
 def test_top_drive_ramp_rate_limited(rig: RigHarness) -> None:
     rig.hoist(HoistMode.HOLD)
     rig.topdrive(200.0)
