@@ -187,21 +187,23 @@ class DrillingProgram:
         return SILENT
 
     def _tare(self, meas: Measurement, dt_s: float) -> Commands:
+        """Off bottom and standing still, then tare (first start only, unless configured)."""
         cfg = self.config
-        if self._tare_done:
-            self._baseline_sum, self._baseline_n = 0.0, 0
-            self._enter(Phase.TAG_BOTTOM, "")
-            return self._tag(meas, dt_s)
         self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
         if self._lift_start_pos is None:
             self._lift_start_pos = meas.block_pos_m
         lifted_m = self._lift_start_pos - meas.block_pos_m
-        if meas.on_bottom and lifted_m < cfg.tare_max_lift_m and not meas.upper_limit:
-            # Taring on bottom would zero real bit load: lift first. The lift is bounded: a load
-            # that does not go away when lifting is not bit load (e.g. an untared frame weight).
+        if self._loaded(meas) and lifted_m < cfg.tare_max_lift_m and not meas.upper_limit:
+            # Taring or tagging on bottom would start from real bit load: lift first. The lift
+            # is bounded: a load that does not go away when lifting is not bit load (e.g. an
+            # untared frame weight).
             self._still_since = None
             return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
         hold = Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
+        if self._tare_done and self._still_since is not None and self._t - self._still_since >= cfg.tare_settle_s:
+            self._baseline_sum, self._baseline_n = 0.0, 0
+            self._enter(Phase.TAG_BOTTOM, "")
+            return self._tag(meas, dt_s)
         if self._tare_pending:
             if self._t - self._tare_sent_t > cfg.tare_timeout_s:
                 self.on_tare_result(False, "no reply")
@@ -212,7 +214,7 @@ class DrillingProgram:
             return hold
         if self._still_since is None:
             self._still_since = self._t
-        if self._t - self._still_since < cfg.tare_settle_s:
+        if self._t - self._still_since < cfg.tare_settle_s or self._tare_done:
             return hold
         self._tare_pending = True
         self._tare_tries += 1
@@ -244,7 +246,11 @@ class DrillingProgram:
 
     def _ramp_rpm(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
-        self._rpm_cmd = _ramp(self._rpm_cmd, self._rpm0, cfg.rpm_ramp_rpm_s * dt_s)
+        # Never spin up a loaded bit (the top drive would stall): while the autodriller takes the
+        # WOB down to the ramp WOB (e.g. after a tag overshoot) the RPM command is held.
+        unloaded = meas.wob_filt_kg - self._wob_baseline_kg <= cfg.ramp_rpm_wob_kg + cfg.tag_wob_kg
+        if unloaded:
+            self._rpm_cmd = _ramp(self._rpm_cmd, self._rpm0, cfg.rpm_ramp_rpm_s * dt_s)
         self._observe(meas, dt_s)
         if self._rpm_cmd == self._rpm0 and abs(meas.rpm - self._rpm0) <= cfg.rpm_tolerance_rpm:
             self._enter(Phase.RAMP_WOB, "")
@@ -316,6 +322,11 @@ class DrillingProgram:
         return Commands(True, HoistMode.HOLD, rpm=0.0)
 
     # --- helpers ---------------------------------------------------------------------------------
+    def _loaded(self, meas: Measurement) -> bool:
+        """Bit on bottom: the gateway's flag, or (once tagged) the WOB over its off-bottom level."""
+        over = self._depth_datum_m is not None and meas.wob_filt_kg - self._wob_baseline_kg >= self.config.tag_wob_kg
+        return meas.on_bottom or over
+
     def _wob_for_seeker(self, meas: Measurement) -> float:
         return meas.wob_filt_kg if self.config.use_filtered_wob else meas.wob_kg
 

@@ -248,3 +248,41 @@ def test_torque_limit_keeps_wob0_below_the_unconstrained_climb() -> None:
     bench.run_until(Phase.DONE, max_rig_s=900.0)
     # Article 2 experiment 2: T_limit 4.5 N.m holds WOB0 near 23-24 kg (torque ~0.14 N.m/kg).
     assert 18.0 <= bench.program.status.wob0_kg <= 27.0
+
+
+def test_resume_with_the_bit_loaded_lifts_first_and_never_stalls() -> None:
+    bench = make_bench(seed=12)
+    bench.run_until(Phase.OPTIMIZE, max_rig_s=150.0)
+    for _ in range(500):
+        bench.step()
+    bench.program.halt("gateway state SAFE_STOP")
+    bench.rig.set_rpm(0.0)  # worst case: rotation stopped with the bit still loaded on bottom
+    for _ in range(200):
+        bench.step()
+    assert bench.rig.state.wob_kg > 10.0 and abs(bench.rig.state.rpm_true) < 1.0
+    bench.program.restart_seeker()
+    bench.program.gateway_ready()
+    n0 = len(bench.commands)
+    stalled = False
+    for _ in range(int(120.0 / DT_S)):
+        bench.step()
+        stalled |= bench.rig.state.stall
+        if bench.program.phase is Phase.RAMP_WOB:
+            break
+    assert bench.program.phase is Phase.RAMP_WOB and not stalled
+    resumed = bench.commands[n0:]
+    assert any(c.hoist_mode is HoistMode.VELOCITY and (c.velocity_m_s or 0.0) < 0.0 for c in resumed)
+    assert max(bench.rig.state.torque_true_nm, 0.0) < bench.rig.config.stall_torque_nm
+
+
+def test_rpm_ramp_waits_until_the_bit_is_unloaded() -> None:
+    bench = make_bench(seed=13)
+    bench.run_until(Phase.TAG_BOTTOM, max_rig_s=30.0)
+    for _ in range(100):  # past the baseline second, still above the rock
+        bench.step()
+    # A tag seen with the bit heavily loaded (as after an overshoot): no rotation until unloaded.
+    cmd = bench.step(wob_filt_kg=40.0)
+    assert bench.program.phase is Phase.RAMP_RPM and cmd.rpm == 0.0 and cmd.hoist_mode is HoistMode.WOB
+    assert bench.step(wob_filt_kg=40.0).rpm == 0.0
+    assert bench.step().rpm > 0.0  # the real (unloaded) WOB: the ramp starts
+    bench.run_until(Phase.RAMP_WOB, max_rig_s=30.0)
