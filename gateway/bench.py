@@ -54,6 +54,8 @@ RATES_STEPS_S = (50, 100, 200, 400, 800, 1600)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=400, help="latency samples per measurement (default 400)")
+    parser.add_argument("--rounds", type=int, default=4,
+                        help="interleaved rounds of the four latency measurements (default 4)")
     parser.add_argument("--rate-seconds", type=float, default=1.0, help="wall seconds per rate in the search")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
@@ -132,6 +134,23 @@ class _Rig:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+class _Commander:
+    """The controller side: one ``cmd/hoist`` publisher with one increasing ``seq``."""
+
+    def __init__(self, client: zenoh.Session, keys: RigKeys) -> None:
+        self.pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+        self.seq = 0
+
+    def velocity(self, velocity_m_s: float, t_s: float) -> None:
+        self.seq += 1
+        self.pub.put(HoistCommand(HoistMode.VELOCITY, self.seq, round(t_s, 3), velocity_m_s=velocity_m_s)
+                     .to_payload())
+
+    def close(self) -> None:
+        self.pub.undeclare()
 
 
 class _Sink:
@@ -222,27 +241,23 @@ def _paired(sent: dict[float, float], arrivals: list[list[float]]) -> list[float
     return [got[k] - sent[k] for k in keys if k in got]
 
 
-def _cmd_to_can(client: zenoh.Session, keys: RigKeys, rig: _Rig, url: str, samples: int) -> list[float]:
-    pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
-                                   congestion_control=zenoh.CongestionControl.BLOCK)
+def _cmd_to_can(commander: _Commander, rig: _Rig, url: str, samples: int) -> list[float]:
     watch = can.Bus(interface="remote", channel=url)
     sent: dict[float, float] = {}
     try:
         sink = _Sink("hoist", url, samples + WARMUP, _can_ready(watch))
         for i in range(samples + WARMUP):
-            velocity = round((i + 1) * 1e-6, 7)  # distinct per sample, never 0 (the idle value)
-            cmd = HoistCommand(HoistMode.VELOCITY, i + 1, round(rig.t_s, 3), velocity_m_s=velocity)
-            payload = cmd.to_payload()
+            velocity = round((i + 1) * 1e-6, 7)  # distinct per sample, never 0 (the hold value)
             sent[velocity] = time.perf_counter()
-            pub.put(payload)
+            commander.velocity(velocity, rig.t_s)
             time.sleep(PACE_S)
         return _paired(sent, sink.result(_can_stop(watch))["arrivals"])
     finally:
-        pub.undeclare()
         watch.shutdown()
 
 
-def _can_to_meas(client: zenoh.Session, endpoint: str, rig: _Rig, samples: int) -> list[float]:
+def _can_to_meas(client: zenoh.Session, commander: _Commander, endpoint: str, rig: _Rig, samples: int
+                 ) -> list[float]:
     ready, ready_sub = _zenoh_ready(client)
     sent: dict[float, float] = {}
     try:
@@ -250,24 +265,27 @@ def _can_to_meas(client: zenoh.Session, endpoint: str, rig: _Rig, samples: int) 
         for i in range(samples + WARMUP):
             hookload = round(30.0 + (i + 1) * 0.01, 3)
             sent[hookload] = rig.step(hookload)
+            if i % 10 == 0:
+                commander.velocity(0.0, rig.t_s)  # keep the command stream (and the gateway) alive
             time.sleep(PACE_S)
         return _paired(sent, sink.result(lambda: client.put("bench/stop", b"1"))["arrivals"])
     finally:
         ready_sub.undeclare()
 
 
-def _lossless_rate(client: zenoh.Session, keys: RigKeys, rig: _Rig, rate_seconds: float
+def _lossless_rate(client: zenoh.Session, keys: RigKeys, commander: _Commander, rig: _Rig, rate_seconds: float
                    ) -> tuple[float, list[dict[str, Any]]]:
     seen: set[float] = set()
     sub = client.declare_subscriber(
         keys.meas, lambda sample: seen.add(round(Measurement.from_payload(sample.payload.to_bytes()).hookload_kg, 3)))
     try:
-        return _rate_search(seen, rig, rate_seconds)
+        return _rate_search(seen, commander, rig, rate_seconds)
     finally:
         sub.undeclare()
 
 
-def _rate_search(seen: set[float], rig: _Rig, rate_seconds: float) -> tuple[float, list[dict[str, Any]]]:
+def _rate_search(seen: set[float], commander: _Commander, rig: _Rig, rate_seconds: float
+                 ) -> tuple[float, list[dict[str, Any]]]:
     best = 0.0
     table = []
     for rate in RATES_STEPS_S:
@@ -279,6 +297,8 @@ def _rate_search(seen: set[float], rig: _Rig, rate_seconds: float) -> tuple[floa
             hookload = round(100.0 + i * 0.001, 3)
             values.append(hookload)
             rig.step(hookload)
+            if i % 25 == 0:
+                commander.velocity(0.0, rig.t_s)
             delay = start + (i + 1) / rate - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
@@ -298,18 +318,23 @@ def _rate_search(seen: set[float], rig: _Rig, rate_seconds: float) -> tuple[floa
     return best, table
 
 
-def run_bench(samples: int = 400, rate_seconds: float = 1.0, gateway_cmd: tuple[str, ...] = ("-m", "gateway")
-              ) -> dict[str, Any]:
-    """Run every measurement; returns the figures (ms, frames/s). ``gateway_cmd``: how to start it."""
+def run_bench(samples: int = 400, rate_seconds: float = 1.0, rounds: int = 4,
+              gateway_cmd: tuple[str, ...] = ("-m", "gateway")) -> dict[str, Any]:
+    """Run every measurement; returns the figures (ms, frames/s).
+
+    The four latencies are measured in ``rounds`` interleaved rounds of ``samples / rounds``
+    each, so the baselines and the gateway paths see the same machine load. ``gateway_cmd``:
+    how to start the gateway (``python <gateway_cmd> run ...``).
+    """
     codec = RigCodec()
     can_port, z_port, base_port = _free_port(), _free_port(), _free_port()
     url = f"ws://127.0.0.1:{can_port}/"
     channel = f"rigbus-bench-{uuid.uuid4().hex[:8]}"
+    per_round = max(10, samples // max(1, rounds))
+    lat: dict[str, list[float]] = {"baseline_zenoh": [], "baseline_can": [], "cmd_to_can": [], "can_to_meas": []}
     results: dict[str, Any] = {}
-    results["baseline_zenoh"] = _stats_ms(_baseline_zenoh(base_port, samples))
     with _process(["-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1", "-p", str(can_port)]):
         _wait_port(can_port)
-        results["baseline_can"] = _stats_ms(_baseline_can(url, samples))
         endpoint = f"tcp/127.0.0.1:{z_port}"
         with _process([*gateway_cmd, "run", "-i", "remote", "-c", url, "-l", endpoint]):
             _wait_port(z_port)
@@ -318,17 +343,23 @@ def run_bench(samples: int = 400, rate_seconds: float = 1.0, gateway_cmd: tuple[
             rig = _Rig(rig_bus, codec)
             try:
                 with zenoh.open(make_config(connect=[endpoint])) as client:
-                    rig.start()
+                    commander = _Commander(client, keys)
+                    rig.start()  # 50 Hz rig steps in the background all along
                     time.sleep(1.0)  # discovery, first cycles
-                    results["cmd_to_can"] = _stats_ms(_cmd_to_can(client, keys, rig, url, samples))
+                    for _ in range(max(1, rounds)):
+                        lat["baseline_zenoh"] += _baseline_zenoh(base_port, per_round)
+                        lat["baseline_can"] += _baseline_can(url, per_round)
+                        lat["cmd_to_can"] += _cmd_to_can(commander, rig, url, per_round)
+                        lat["can_to_meas"] += _can_to_meas(client, commander, endpoint, rig, per_round)
                     rig.stop()
-                    results["can_to_meas"] = _stats_ms(_can_to_meas(client, endpoint, rig, samples))
-                    best, table = _lossless_rate(client, keys, rig, rate_seconds)
+                    best, table = _lossless_rate(client, keys, commander, rig, rate_seconds)
                     results["rate_search"] = table
                     results["max_lossless_fps"] = round(best)
+                    commander.close()
             finally:
                 rig.stop()
                 rig_bus.shutdown()
+    results.update({name: _stats_ms(values) for name, values in lat.items()})
     base_p99 = results["baseline_zenoh"]["p99"] + results["baseline_can"]["p99"]
     base_p50 = results["baseline_zenoh"]["p50"] + results["baseline_can"]["p50"]
     flat = {

@@ -140,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from gateway import bench
 
-    figures = bench.run_bench(samples=args.samples, rate_seconds=args.rate_seconds)
+    figures = bench.run_bench(samples=args.samples, rate_seconds=args.rate_seconds, rounds=args.rounds)
     if args.json:
         print(json.dumps(figures))
     else:
