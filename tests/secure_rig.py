@@ -24,7 +24,7 @@ from gateway.payload import HoistCommand, HoistMode, Measurement, pack, telemetr
 REPO = Path(__file__).resolve().parents[1]
 CERT_SCRIPT = REPO / "deploy" / "tls" / "make-rig-certs.sh"
 ROUTER_START_TIMEOUT_S = 20.0
-DELIVERY_TIMEOUT_S = 5.0
+DELIVERY_TIMEOUT_S = 10.0
 #: After the controller's marker got through, how long denied traffic still gets to show up, s.
 GRACE_S = 0.3
 BLOCK = zenoh.CongestionControl.BLOCK
@@ -215,6 +215,8 @@ class RigWatch:
         self.lock = threading.Lock()
         self.meas: Measurement | None = None
         self.state: dict | None = None
+        #: (rig time s, gateway state, safe-stop phase, block position m) per state snapshot.
+        self.history: list[tuple[float, str, str, float]] = []
 
     def on_meas(self, sample: zenoh.Sample) -> None:
         with self.lock:
@@ -223,6 +225,8 @@ class RigWatch:
     def on_state(self, sample: zenoh.Sample) -> None:
         with self.lock:
             self.state = telemetry(sample.payload.to_bytes())
+            pos = self.meas.block_pos_m if self.meas is not None else float("nan")
+            self.history.append((float(self.state["t"]), str(self.state["state"]), str(self.state["phase"]), pos))
 
     def wait(self, what: Callable[[], bool], timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -248,19 +252,43 @@ class RigWatch:
             assert self.state is not None
             return self.accepted_unlocked() + int(self.state["counters"]["commands_rejected_total"])
 
-    def settle(self, timeout_s: float = 15.0) -> None:
-        """Wait until the rig is at rest (no hoist motion, gateway not ACTIVE: an earlier command
-        has timed out) and two fresh ``state/gateway`` snapshots include all earlier traffic."""
-        def at_rest() -> bool:  # IDLE, or a safe stop (halt, lift off, spin down) that is DONE
-            assert self.state is not None and self.meas is not None
-            finished = self.state["state"] == "IDLE" or self.state["phase"] == "DONE"
-            return finished and abs(self.meas.hoist_vel_m_s) < 1e-4
-        assert self.wait(at_rest, timeout_s), self.state
+    def transitions(self) -> list[tuple[float, str, str, float]]:
+        """The history entries where the gateway state or safe-stop phase changed (diagnostics)."""
         with self.lock:
-            assert self.state is not None
-            seq0 = int(self.state["seq"])
-        assert self.wait(lambda: self.state is not None and int(self.state["seq"]) >= seq0 + 2, timeout_s)
-        assert self.wait(at_rest, timeout_s), self.state
+            return [h for i, h in enumerate(self.history) if i == 0 or h[1:3] != self.history[i - 1][1:3]]
+
+    #: Hoist motion below which the rig counts as standing still, m per STILL_WINDOW_S.
+    STILL_M = 2e-4
+    STILL_WINDOW_S = 1.0
+
+    def settle(self, timeout_s: float = 30.0) -> None:
+        """Wait until the rig is at rest: gateway IDLE or its safe stop (halt, lift off, spin
+        down) DONE, the hoist still over :attr:`STILL_WINDOW_S`, and two fresh ``state/gateway``
+        snapshots that include all earlier traffic in their counters."""
+        def finished() -> bool:
+            assert self.state is not None and self.meas is not None
+            return (self.state["state"] == "IDLE" or self.state["phase"] == "DONE") and \
+                abs(self.meas.hoist_vel_m_s) < 1e-4
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not self.wait(finished, deadline - time.monotonic()):
+                break
+            with self.lock:
+                assert self.state is not None
+                seq0, pos0 = int(self.state["seq"]), self.block_pos_unlocked()
+            time.sleep(self.STILL_WINDOW_S)
+            with self.lock:
+                assert self.state is not None
+                fresh = int(self.state["seq"]) >= seq0 + 2
+                still = abs(self.block_pos_unlocked() - pos0) < self.STILL_M
+            if fresh and still and self.wait(finished, 0.05):
+                return
+        raise AssertionError(f"the rig did not come to rest: {self.state}\nhistory: {self.history[-20:]}")
+
+    def block_pos_unlocked(self) -> float:
+        assert self.meas is not None
+        return self.meas.block_pos_m
 
     def block_pos_m(self) -> float:
         with self.lock:

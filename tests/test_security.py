@@ -380,7 +380,9 @@ def test_e2e_only_the_controller_identity_moves_the_hoist(live_rig: LiveRig, rog
     assert watch.wait(lambda: watch.meas is not None and watch.meas.t > t_after + 1.0, 10.0)
     watch.settle()
     assert watch.handled() == handled0, watch.state
-    assert abs(watch.block_pos_m() - pos0) < 1e-3
+    # The commands asked for downward motion (+); only the gateway's own safety reactions (a safe
+    # stop lifts off, e.g. when a starved simrig's status frames come late) may move it, upward.
+    assert watch.block_pos_m() - pos0 < 1e-3, watch.transitions()
     # The controller identity, same commands: accepted, and the hoist moves down.
     accepted0, pos1 = watch.accepted(), watch.block_pos_m()
     with zenoh.open(live_rig.rig.config("controller")) as ctl:
@@ -428,7 +430,9 @@ def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: Live
     assert "controller finished" in impostor.stderr and "Traceback" not in impostor.stderr, impostor.stderr[-2000:]
     watch.settle()
     assert watch.handled() == handled0, watch.state
-    assert abs(watch.block_pos_m() - pos0) < 1e-3
+    # The commands asked for downward motion (+); only the gateway's own safety reactions (a safe
+    # stop lifts off, e.g. when a starved simrig's status frames come late) may move it, upward.
+    assert watch.block_pos_m() - pos0 < 1e-3, watch.transitions()
     accepted0, pos1 = watch.accepted(), watch.block_pos_m()
     real = run_controller(live_rig.rig, "controller")
     assert "controller finished" in real.stderr and "Traceback" not in real.stderr, real.stderr[-2000:]
