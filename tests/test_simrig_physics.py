@@ -7,6 +7,8 @@ import statistics
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gateway.errors import ConfigError
 from simrig.bitrock import CM_MIN_TO_M_S, CONCRETE_A, CONCRETE_B, M_S_TO_CM_MIN
@@ -362,3 +364,50 @@ def test_bad_config_and_dt_rejected() -> None:
             setter(float("nan"))
     run(rig, 0.1)
     assert rig.state.hoist_vel_m_s == 0.0 and math.isfinite(rig.state.block_pos_m)
+
+
+_ACTIONS = st.one_of(
+    st.tuples(st.just("v"), st.floats(-0.2, 0.2)),
+    st.tuples(st.just("rpm"), st.floats(-1500.0, 1500.0)),
+    st.tuples(st.just("flow"), st.floats(-5.0, 50.0)),
+    st.tuples(st.sampled_from(["hoist", "topdrive", "pump", "estop"]), st.booleans()),
+    st.tuples(st.sampled_from(["reset_hoist", "reset_topdrive", "timeout"]), st.none()),
+    st.tuples(st.just("steps"), st.integers(1, 250)),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(actions=st.lists(_ACTIONS, min_size=1, max_size=40), formation=st.sampled_from(["A", "B", "AB"]))
+def test_any_input_sequence_keeps_the_plant_physical(actions, formation: str) -> None:
+    rig = LabRig(LabRigConfig(formation=by_name(formation), initial_block_pos_m=0.83), rng=0)
+    prev_hole = rig.state.hole_depth_m
+    for kind, value in actions:
+        if kind == "v":
+            rig.set_hoist_velocity(value)
+        elif kind == "rpm":
+            rig.set_rpm(value)
+        elif kind == "flow":
+            rig.set_flow(value)
+        elif kind in ("hoist", "topdrive", "pump"):
+            getattr(rig, f"enable_{kind}")(value)
+        elif kind == "estop":
+            rig.set_estop(value)
+        elif kind == "timeout":
+            rig.trip_comm_timeout(hoist=True, topdrive=True)
+        elif kind.startswith("reset"):
+            getattr(rig, kind)()
+        else:
+            for _ in range(value):
+                rig.step(DT)
+                s = rig.state
+                assert 0.0 <= s.block_pos_true_m <= rig.config.travel_m
+                assert s.wob_kg >= 0.0 and math.isfinite(s.hookload_kg) and math.isfinite(s.torque_nm)
+                assert prev_hole <= s.hole_depth_m <= rig.config.formation.height_m
+                assert abs(s.hoist_vel_m_s) <= rig.config.hoist_max_m_s + 1e-12
+                assert abs(s.rpm_true) <= rig.config.max_rpm + 1e-9
+                assert s.rop_m_s >= 0.0 and s.flow_lpm >= 0.0
+                if s.hoist_state is not DriveState.ENABLED:
+                    assert s.hoist_vel_m_s == 0.0  # only an enabled, fault-free hoist moves
+                if s.estop:
+                    assert s.hoist_state is DriveState.ESTOP and s.topdrive_state is DriveState.ESTOP
+                prev_hole = s.hole_depth_m
