@@ -92,8 +92,9 @@ def main() -> None:
             for i in range(n):
                 node.step()
                 if i % 50 == 0:  # keep the listener's queue short, like a real consumer
-                    while sink.recv(timeout=0.0) is not None:
-                        pass
+                    for _ in range(10_000):
+                        if sink.recv(timeout=0.0) is None:
+                            break
 
         rtf_node = _rtf(node_steps, node_loop)
 

@@ -187,8 +187,11 @@ def test_stall_above_7_2_nm_latches_until_reset() -> None:
     rig = drilling_rig(initial_block_pos_m=0.85)
     rig.set_rpm(0.0)
     rig.set_hoist_velocity(0.001)
-    while rig.state.wob_kg < 60.0:  # load the bit at standstill: no torque, no stall
+    for _ in range(round(200.0 / DT)):  # load the bit at standstill: no torque, no stall
+        if rig.state.wob_kg >= 60.0:
+            break
         rig.step(DT)
+    assert rig.state.wob_kg >= 60.0
     rig.set_hoist_velocity(0.0)
     run(rig, 1.0)
     assert not rig.state.stall and rig.state.torque_true_nm == 0.0

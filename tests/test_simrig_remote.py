@@ -135,10 +135,13 @@ def test_client_drives_the_rig_over_serve_can(simrig_process: subprocess.Popen[s
     url = read_line_matching(simrig_process, URL_RE)
     with can.Bus(interface="remote", channel=url) as bus:
         m = RemoteMaster(bus)
-        while "LOADCELL" not in m.latest:
+        for _ in range(10_000):
+            if "LOADCELL" in m.latest:
+                break
             m.tick()
         # enable, 200 rpm, approach fast to 1 cm above the rock top of the default rig (0.85 m) ...
         while m.latest.get("HOIST_STATUS", {}).get("position", 0.0) < 0.84:
+            assert m.t < 60.0, "the hoist did not approach the rock"
             if m.tick() == "RIG_CLOCK":
                 m.command(0.01, 200.0)
         assert m.latest["HOIST_STATUS"]["state"] == DriveState.ENABLED
