@@ -224,13 +224,20 @@ class DrillingProgram:
     def _tag(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
         # Tag on the filtered WOB (the raw load cell is far too noisy, Fig. 6) relative to its
-        # off-bottom level while lowering: a tare taken from a noisy sample leaves an offset.
-        lowering = Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
+        # off-bottom level, measured standing still: a tare taken from one noisy sample leaves
+        # an offset. The approach is in WOB mode: the gateway's autodriller lowers (at its
+        # max_down speed) and holds a light WOB on contact by itself, so a stalled controller
+        # cannot keep pushing the bit into the rock the way a velocity command would.
         if self._elapsed() < cfg.tag_baseline_s:
             self._baseline_sum += meas.wob_filt_kg
             self._baseline_n += 1
-            return lowering
+            return Commands(True, HoistMode.HOLD, rpm=0.0)
         baseline = self._baseline_sum / self._baseline_n if self._baseline_n else 0.0
+        if cfg.tag_speed_m_s is not None:
+            approach = Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
+        else:
+            approach = Commands(True, HoistMode.WOB, wob_kg=max(0.0, baseline + cfg.tag_wob_kg + cfg.tag_margin_kg),
+                                rpm=0.0)
         if meas.wob_filt_kg - baseline >= cfg.tag_wob_kg:
             self._wob_baseline_kg = baseline
             self.status.tag_pos_m = meas.block_pos_m
@@ -242,7 +249,7 @@ class DrillingProgram:
         if meas.lower_limit:
             self.halt("lower travel limit reached without tagging bottom")
             return SILENT
-        return lowering
+        return approach
 
     def _ramp_rpm(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config

@@ -41,11 +41,17 @@ SILENT_PHASES = frozenset({Phase.WAIT_GATEWAY, Phase.HALTED})
 class ProgramConfig:
     """Drilling-program parameters (rig time, SI units plus kg and rpm)."""
 
-    #: Lowering speed while tagging bottom, m/s (positive = down). Slow: the WOB filter lags.
-    tag_speed_m_s: float = 0.002
-    #: Filtered WOB that counts as "on bottom" while tagging, kg (well above the filtered noise).
+    #: Filtered WOB rise over the off-bottom level that counts as "tagged", kg (well above the
+    #: filtered noise).
     tag_wob_kg: float = 4.0
-    #: Time at the start of tagging over which the off-bottom WOB level is averaged, s.
+    #: The approach holds this much more than the tag WOB (WOB mode), kg.
+    tag_margin_kg: float = 2.0
+    #: None (default): approach in WOB mode (the gateway's autodriller lowers at its max_down
+    #: speed and holds a light WOB on contact by itself). A speed in m/s: approach in velocity
+    #: mode at that speed (faster, but a stalled controller keeps lowering until the gateway
+    #: watchdog fires).
+    tag_speed_m_s: float | None = None
+    #: Standing still at the start of tagging, over which the off-bottom WOB level is averaged, s.
     tag_baseline_s: float = 1.0
     #: WOB held while ramping RPM on bottom, kg.
     ramp_rpm_wob_kg: float = 2.0

@@ -144,6 +144,17 @@ def test_tag_finds_the_rock_top_despite_a_noisy_tare() -> None:
     # The bit touches the rock when the block is at rock_top_m (unloaded string).
     tag = bench.program.status.tag_pos_m
     assert tag is not None and rig.rock_top_m <= tag <= rig.rock_top_m + 0.002
+    # The approach is the gateway autodriller's (WOB mode), never a blind downward velocity.
+    assert not any(c.hoist_mode is HoistMode.VELOCITY and (c.velocity_m_s or 0.0) > 0.0 for c in bench.commands)
+    assert any(c.hoist_mode is HoistMode.WOB and c.rpm == 0.0 for c in bench.commands)
+
+
+def test_velocity_mode_approach_when_configured() -> None:
+    bench = make_bench(ControllerConfig(program=ProgramConfig(tag_speed_m_s=0.005)), seed=5)
+    bench.run_until(Phase.RAMP_RPM, max_rig_s=60.0)
+    assert any(c.hoist_mode is HoistMode.VELOCITY and c.velocity_m_s == 0.005 for c in bench.commands)
+    tag = bench.program.status.tag_pos_m
+    assert tag is not None and abs(tag - bench.rig.config.rock_top_m) < 0.003
 
 
 def test_excitation_period_runs_without_adaptation() -> None:
