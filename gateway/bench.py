@@ -48,6 +48,8 @@ STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 WARMUP = 20
 #: Pause between two latency samples, s.
 PACE_S = 0.002
+#: Pause between two rig steps of the CAN->meas measurement, s (rig time at ~2x wall time).
+MEAS_PACE_S = 0.01
 #: Step rates tried for the lossless-rate search, steps/s.
 RATES_STEPS_S = (50, 100, 200, 400, 800, 1600)
 
@@ -139,17 +141,39 @@ class _Rig:
 class _Commander:
     """The controller side: one ``cmd/hoist`` publisher with one increasing ``seq``."""
 
+    #: Period of the keep-alive hold commands between measurements, wall s (watchdog: 0.5 s rig).
+    KEEPALIVE_S = 0.1
+
     def __init__(self, client: zenoh.Session, keys: RigKeys) -> None:
         self.pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
                                             congestion_control=zenoh.CongestionControl.BLOCK)
+        # Commands are stamped with the gateway's rig time as the client sees it (latest meas.t),
+        # as the contract says: a lagging gateway must not see them as from the future.
+        self.t_s = 0.0
+        self.sub = client.declare_subscriber(keys.meas, self._on_meas)
         self.seq = 0
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._keepalive, daemon=True)
+        self._thread.start()
 
-    def velocity(self, velocity_m_s: float, t_s: float) -> None:
-        self.seq += 1
-        self.pub.put(HoistCommand(HoistMode.VELOCITY, self.seq, round(t_s, 3), velocity_m_s=velocity_m_s)
-                     .to_payload())
+    def _on_meas(self, sample: zenoh.Sample) -> None:
+        self.t_s = max(self.t_s, Measurement.from_payload(sample.payload.to_bytes()).t)
+
+    def velocity(self, velocity_m_s: float) -> None:
+        with self.lock:
+            self.seq += 1
+            self.pub.put(HoistCommand(HoistMode.VELOCITY, self.seq, round(self.t_s, 3), velocity_m_s=velocity_m_s)
+                         .to_payload())
+
+    def _keepalive(self) -> None:
+        while not self._stop.wait(self.KEEPALIVE_S):
+            self.velocity(0.0)
 
     def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.sub.undeclare()
         self.pub.undeclare()
 
 
@@ -241,7 +265,7 @@ def _paired(sent: dict[float, float], arrivals: list[list[float]]) -> list[float
     return [got[k] - sent[k] for k in keys if k in got]
 
 
-def _cmd_to_can(commander: _Commander, rig: _Rig, url: str, samples: int) -> list[float]:
+def _cmd_to_can(commander: _Commander, url: str, samples: int) -> list[float]:
     watch = can.Bus(interface="remote", channel=url)
     sent: dict[float, float] = {}
     try:
@@ -249,7 +273,7 @@ def _cmd_to_can(commander: _Commander, rig: _Rig, url: str, samples: int) -> lis
         for i in range(samples + WARMUP):
             velocity = round((i + 1) * 1e-6, 7)  # distinct per sample, never 0 (the hold value)
             sent[velocity] = time.perf_counter()
-            commander.velocity(velocity, rig.t_s)
+            commander.velocity(velocity)
             time.sleep(PACE_S)
         return _paired(sent, sink.result(_can_stop(watch))["arrivals"])
     finally:
@@ -265,9 +289,9 @@ def _can_to_meas(client: zenoh.Session, commander: _Commander, endpoint: str, ri
         for i in range(samples + WARMUP):
             hookload = round(30.0 + (i + 1) * 0.01, 3)
             sent[hookload] = rig.step(hookload)
-            if i % 10 == 0:
-                commander.velocity(0.0, rig.t_s)  # keep the command stream (and the gateway) alive
-            time.sleep(PACE_S)
+            if i % 5 == 0:  # rig time runs ~2x here: keep the command stream alive in rig time
+                commander.velocity(0.0)
+            time.sleep(MEAS_PACE_S)
         return _paired(sent, sink.result(lambda: client.put("bench/stop", b"1"))["arrivals"])
     finally:
         ready_sub.undeclare()
@@ -297,8 +321,8 @@ def _rate_search(seen: set[float], commander: _Commander, rig: _Rig, rate_second
             hookload = round(100.0 + i * 0.001, 3)
             values.append(hookload)
             rig.step(hookload)
-            if i % 25 == 0:
-                commander.velocity(0.0, rig.t_s)
+            if i % 5 == 0:
+                commander.velocity(0.0)
             delay = start + (i + 1) / rate - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
@@ -349,7 +373,7 @@ def run_bench(samples: int = 400, rate_seconds: float = 1.0, rounds: int = 4,
                     for _ in range(max(1, rounds)):
                         lat["baseline_zenoh"] += _baseline_zenoh(base_port, per_round)
                         lat["baseline_can"] += _baseline_can(url, per_round)
-                        lat["cmd_to_can"] += _cmd_to_can(commander, rig, url, per_round)
+                        lat["cmd_to_can"] += _cmd_to_can(commander, url, per_round)
                         lat["can_to_meas"] += _can_to_meas(client, commander, endpoint, rig, per_round)
                     rig.stop()
                     best, table = _lossless_rate(client, keys, commander, rig, rate_seconds)

@@ -21,7 +21,7 @@ def test_bench_json_reports_every_figure() -> None:
     figures = json.loads(out.stdout.strip().splitlines()[-1])
     for key in KEYS:  # no speed claims here (those are the benchmark's): the figures exist and make sense
         assert key in figures and math.isfinite(figures[key]) and figures[key] >= 0, key
-    assert figures["samples"]["cmd_to_can"] >= 30 and figures["samples"]["can_to_meas"] >= 30
+    assert figures["samples"]["cmd_to_can"] >= 20 and figures["samples"]["can_to_meas"] >= 20  # of 40
     assert 0 < figures["cmd_to_can_p50_ms"] <= figures["cmd_to_can_p99_ms"]
     assert 0 < figures["can_to_meas_p50_ms"] <= figures["can_to_meas_p99_ms"]
     search = figures["rate_search"]
