@@ -406,38 +406,58 @@ def test_e2e_only_the_controller_identity_can_tare(live_rig: LiveRig) -> None:
     assert len(replies) == 1 and "ok" in telemetry(replies[0])
 
 
-#: Wall time the real controller process runs in the end-to-end test, s.
-CONTROLLER_RUN_S = 4.0
+#: Longest wait for the real controller to move the hoist, s (it starts, tares, then tags bottom).
+CONTROLLER_MOVE_TIMEOUT_S = 60.0
+#: The impostor runs at least this long, s, and IMPOSTOR_FACTOR times as long as the real one needed.
+IMPOSTOR_MIN_S = 5.0
+IMPOSTOR_FACTOR = 1.5
 
 
-def run_controller(rig: SecureRig, identity: str) -> subprocess.CompletedProcess[str]:
-    """The real ``python -m controller run`` with ``identity``'s secure config; bounded."""
-    return subprocess.run(
-        [sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id, "--zenoh-config",
-         str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint, "--duration", str(CONTROLLER_RUN_S)],
-        cwd=REPO, capture_output=True, text=True, timeout=CONTROLLER_RUN_S + 30,
-    )
+def start_controller(rig: SecureRig, identity: str) -> Proc:
+    """The real ``python -m controller run`` with ``identity``'s secure config (stopped by the test)."""
+    return Proc.start(f"controller[{identity}]", [
+        sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id,
+        "--zenoh-config", str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint,
+        "--duration", str(CONTROLLER_MOVE_TIMEOUT_S + 30),  # a bound even if the test dies
+    ])
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: LiveRig) -> None:
-    """The real controller program, once with the telemetry identity (it gets in, but neither its
-    tare nor any command reaches the gateway), once with its own (it tags bottom: the hoist moves)."""
+    """The real controller program with its own identity tags bottom (the hoist moves down); the
+    same program with the telemetry identity gets in but, for longer than that took, moves nothing: neither
+    its tare nor any command reaches the gateway."""
     watch = live_rig.watch
     watch.settle()
-    handled0, pos0 = watch.handled(), watch.block_pos_m()
-    impostor = run_controller(live_rig.rig, "telemetry")
-    assert "controller finished" in impostor.stderr and "Traceback" not in impostor.stderr, impostor.stderr[-2000:]
+    accepted0, pos0 = watch.accepted(), watch.block_pos_m()
+    real = start_controller(live_rig.rig, "controller")
+    t0 = time.monotonic()
+    try:
+        moved = watch.wait(lambda: watch.accepted_unlocked() > accepted0 + 50
+                           and watch.block_pos_unlocked() - pos0 > 2e-3, CONTROLLER_MOVE_TIMEOUT_S)
+        needed_s = time.monotonic() - t0
+    finally:
+        real.stop(timeout_s=20.0)
+    output = "".join(real.lines)
+    assert moved, (watch.state, output[-2000:])
+    assert "Traceback" not in output, output[-2000:]
+
     watch.settle()
-    assert watch.handled() == handled0, watch.state
-    # The commands asked for downward motion (+); only the gateway's own safety reactions (a safe
-    # stop lifts off, e.g. when a starved simrig's status frames come late) may move it, upward.
-    assert watch.block_pos_m() - pos0 < 1e-3, watch.transitions()
-    accepted0, pos1 = watch.accepted(), watch.block_pos_m()
-    real = run_controller(live_rig.rig, "controller")
-    assert "controller finished" in real.stderr and "Traceback" not in real.stderr, real.stderr[-2000:]
-    assert watch.wait(lambda: watch.accepted_unlocked() > accepted0 + 50, 5.0), watch.state
-    assert watch.block_pos_m() - pos1 > 2e-3, (pos1, watch.meas)
+    handled1, pos1 = watch.handled(), watch.block_pos_m()
+    impostor = start_controller(live_rig.rig, "telemetry")
+    try:
+        # The commands would move the hoist down (+); only the gateway's own safety reactions (a
+        # safe stop lifts off, e.g. when a starved simrig's status frames come late) may move it, up.
+        window_s = max(IMPOSTOR_MIN_S, IMPOSTOR_FACTOR * needed_s)
+        moved = watch.wait(lambda: watch.block_pos_unlocked() - pos1 > 1e-3, window_s)
+        alive = impostor.proc.poll() is None  # it ran the whole window (it was let in)
+    finally:
+        impostor.stop(timeout_s=20.0)
+    output = "".join(impostor.lines)
+    assert not moved, watch.transitions()
+    assert alive and "Traceback" not in output, output[-2000:]
+    watch.settle()
+    assert watch.handled() == handled1, watch.state
 
 
 def test_e2e_telemetry_tools_record_with_the_telemetry_identity(live_rig: LiveRig, tmp_path: Path) -> None:
