@@ -31,8 +31,9 @@ SEGMENT_RIG_S = 600.0
 SAMPLE_EVERY_WALL_S = 10.0
 #: Allowed RSS growth after warm-up (median of the last 3 samples vs the first 3).
 MAX_RSS_GROWTH = 0.10
-#: p99 latency of the last segment may be at most this times the first post-warm-up segment's,
-#: plus P99_SLACK_MS (scheduler noise on a shared 2-core machine).
+#: p99 latency of the last segment may be at most this times the median p99 of the segments
+#: after warm-up, plus P99_SLACK_MS: a steady rise (a backlog, a leak) fails, while one segment hit
+#: by another job on this shared 2-core machine does not decide the verdict alone.
 P99_GROWTH = 2.0
 P99_SLACK_MS = 5.0
 
@@ -65,7 +66,7 @@ def test_soak_one_hour_rig_time(tmp_path: Path) -> None:
     try:
         rig.start()
         rig.telemetry.on_meas = on_meas
-        recorder = rig.start_recorder(recording)
+        recorder = rig.start_recorder(recording, direct=True)
         procs = {"simrig": rig.simrig, "gateway": rig.gateway, "controller": rig.controller, "recorder": recorder}
         wall0 = time.monotonic()
         next_sample = wall0
@@ -92,7 +93,10 @@ def test_soak_one_hour_rig_time(tmp_path: Path) -> None:
     print(f"\nsoak: {rig_s:.0f} s rig time in {wall_s:.0f} s wall (speed {SPEED:g}, achieved {rig_s / wall_s:.1f}x); "
           f"controller ended in {phase}")
     print(f"recording: {stats['records']} records, {stats['bytes'] / 1e6:.1f} MB, gaps {stats['gaps']}, "
-          f"missed {stats['missed_seq']}; meas gaps at this subscriber {seq_gaps[0]}")
+          f"missed {stats['missed_seq']}; meas gaps at this test's subscriber (via its router) {seq_gaps[0]}")
+    for key, ks in sorted(stats.get("keys", {}).items()):
+        if ks.get("gaps"):
+            print(f"  gaps in {key}: {ks.get('gaps')} ({ks.get('missed')} samples)")
     growth: dict[str, float] = {}
     for name, samples in rss.items():
         post = [kb for t, kb in samples if t >= WARMUP_RIG_S]
@@ -115,5 +119,6 @@ def test_soak_one_hour_rig_time(tmp_path: Path) -> None:
         assert g <= MAX_RSS_GROWTH, f"{name} RSS grew {g * 100:.1f} % after warm-up"
     segments = [s for s in sorted(p99s) if s * SEGMENT_RIG_S >= WARMUP_RIG_S and len(latencies[s]) > 100]
     assert len(segments) >= 4, p99s
-    first_p99, last_p99 = p99s[segments[0]], p99s[segments[-1]]
-    assert last_p99 <= P99_GROWTH * first_p99 + P99_SLACK_MS, f"p99 {first_p99:.2f} -> {last_p99:.2f} ms"
+    median_p99 = statistics.median(p99s[s] for s in segments)
+    last_p99 = p99s[segments[-1]]
+    assert last_p99 <= P99_GROWTH * median_p99 + P99_SLACK_MS, f"p99 median {median_p99:.2f}, last {last_p99:.2f} ms"

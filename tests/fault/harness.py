@@ -516,8 +516,9 @@ class RigProcesses:
 
     def start_gateway(self, wait: bool = True) -> Proc:
         self._retire(self.gateway)
+        self.gateway_endpoint = loopback()
         self.gateway = Proc("gateway", [PYTHON, "-m", "gateway", "run", "-i", "remote", "-c", self.gateway_can_url,
-                                        "-e", self.router, "-l", loopback(), "--rig-id", self.rig_id,
+                                        "-e", self.router, "-l", self.gateway_endpoint, "--rig-id", self.rig_id,
                                         "--config", str(self.dir / "gateway.toml"),
                                         "--latch-file", str(self.dir / "gateway.estop"),
                                         "--duration", str(self.opts.max_wall_s)], self.dir).start()
@@ -534,10 +535,15 @@ class RigProcesses:
                                               "--duration", str(self.opts.max_wall_s)], self.dir).start()
         return self.controller
 
-    def start_recorder(self, out: Path) -> Proc:
-        """``gateway.telemetry record`` of this rig into ``out`` (stats JSON on its stdout at exit)."""
+    def start_recorder(self, out: Path, direct: bool = False) -> Proc:
+        """``gateway.telemetry record`` of this rig into ``out`` (stats JSON on its stdout at exit).
+
+        ``direct``: connect to the gateway's own endpoint (as ``simrig bench`` does), so ``meas``
+        reaches the recorder without passing through this test process's router.
+        """
+        connect = self.gateway_endpoint if direct else self.router
         proc = Proc("recorder", [PYTHON, "-m", "gateway.telemetry", "record", "--rig-id", self.rig_id,
-                                 "-e", self.router, "-l", loopback(), "--out", str(out), "--quiet",
+                                 "-e", connect, "-l", loopback(), "--out", str(out), "--quiet",
                                  "--duration", str(self.opts.max_wall_s)], self.dir, split_stdout=True).start()
         self._retire(proc)
         return proc
