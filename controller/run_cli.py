@@ -25,6 +25,7 @@ from controller.runconfig import (
     build_program,
     load_config,
 )
+from gateway.errors import ConfigError
 from gateway.keys import RigKeys
 from gateway.zenoh_args import add_zenoh_arguments, make_config
 
@@ -68,6 +69,8 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
         cfg.rig_id = args.rig_id
         cfg.__post_init__()
     if args.target_depth is not None:
+        if not args.target_depth > 0:
+            raise ConfigError(f"--target-depth must be > 0 m, got {args.target_depth}")
         cfg.program.target_depth_m = args.target_depth
     if args.exit_when_done:
         cfg.loop.exit_when_done = True

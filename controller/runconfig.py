@@ -84,6 +84,13 @@ class SeekerSettings:
     #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
     overrides: dict[str, float] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # Also guards values set from the command line (with_overrides), not only TOML.
+        for name in ("wob0_kg", "rpm", "torque_limit_nm", "wob_min_kg", "wob_max_kg", "rpm_min", "rpm_max"):
+            value = getattr(self, name)
+            if value is not None:
+                _number(f"seeker.{name}", value)
+
     @property
     def preset_obj(self) -> Preset:
         return PRESETS[self.preset]

@@ -102,3 +102,27 @@ def test_wob_rpm_seeker_gets_a_torque_limit_below_the_stall_by_default() -> None
     assert isinstance(seeker, WobRpmSeeker)
     assert seeker.config.torque_limit_nm == LAB_WOB_RPM_TORQUE_LIMIT_NM < 7.2
     assert math.isinf(build_program(ControllerConfig()).seeker.config.torque_limit_nm)
+
+
+def test_command_line_overrides_are_validated_too() -> None:
+    with pytest.raises(ConfigError, match="seeker.wob0_kg"):
+        ControllerConfig().with_overrides(wob0_kg=-3.0)
+    with pytest.raises(ConfigError, match="seeker.torque_limit_nm"):
+        ControllerConfig().with_overrides(torque_limit_nm=math.inf)
+
+
+def test_run_command_line_overrides_the_file(tmp_path: Path) -> None:
+    from controller.cli import build_parser
+    from controller.run_cli import config_from_args, static_state
+
+    path = tmp_path / "c.toml"
+    path.write_text('rig_id = "rigA"\n[seeker]\nwob0_kg = 18.0\n[program]\ntarget_depth_m = 0.4\n')
+    args = build_parser().parse_args(["run", "--config", str(path), "--preset", "article2_torque", "--seeker",
+                                      "wob_rpm", "--target-depth", "0.3", "--rig-id", "rig7", "--exit-when-done"])
+    cfg = config_from_args(args)
+    assert (cfg.rig_id, cfg.seeker.preset, cfg.seeker.resolved_kind) == ("rig7", "article2_torque", SeekerKind.WOB_RPM)
+    assert cfg.seeker.resolved_wob0_kg == 18.0 and cfg.program.target_depth_m == 0.3 and cfg.loop.exit_when_done
+    assert static_state(cfg)["torque_limit_nm"] == 4.5
+    bad = build_parser().parse_args(["run", "--rig-id", "no/slash"])
+    with pytest.raises(ConfigError, match="no/slash"):
+        config_from_args(bad)
