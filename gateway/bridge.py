@@ -14,7 +14,6 @@ import logging
 import queue
 import threading
 import time
-from dataclasses import asdict
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -22,17 +21,18 @@ from typing import Any
 import can
 import zenoh
 
-from gateway import __version__
 from gateway.canlink import BusFactory, CanLink
 from gateway.codec import CounterTracker, RigCodec, TxCounter
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
-from gateway.control import WATCHED_FRAMES, ControlCore, CycleResult, DriveCommands
+from gateway.control import ControlCore, CycleResult, DriveCommands
 from gateway.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.health import Health
-from gateway.keys import CONTRACT_VERSION, RigKeys
+from gateway.keys import RigKeys
 from gateway.latch import EstopLatchFile
 from gateway.payload import ENCODING, pack
+from gateway.report import config_report, state_report
+from gateway.rigclock import RigClockSource
 from gateway.safety import GatewayState
 
 logger = logging.getLogger(__name__)
@@ -47,12 +47,6 @@ class Event(Enum):
     COMMAND = "command"
     LINK = "link"
     TARE = "tare"
-
-
-class ClockSource(Enum):
-    RIG_CLOCK = "rig_clock"
-    EXTRAPOLATED = "extrapolated"
-    BUS = "bus"
 
 
 class Gateway:
@@ -88,12 +82,7 @@ class Gateway:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._declared: list[Any] = []
-        self.clock_source = ClockSource.BUS
-        self._clock_mono: float | None = None
-        self._clock_seen = False
-        self._bus_ts0: float | None = None
-        self._last_frame_mono = time.monotonic()
-        self._next_fallback_cycle = 0.0
+        self.clock = RigClockSource(cfg.link)
         self._state_seq = 0
         self._t0_mono = time.monotonic()
         self.dropped_events = 0
@@ -241,7 +230,7 @@ class Gateway:
         state_period = 1.0 / self.cfg.publish.state_hz
         next_state = time.monotonic()
         while not self._stop.is_set():
-            timeout = max(0.0, min(next_state, self._next_fallback_cycle or next_state) - time.monotonic())
+            timeout = max(0.0, min(next_state, self.clock.next_due_mono_s() or next_state) - time.monotonic())
             try:
                 event, a, b = self._events.get(timeout=min(timeout, 0.05))
                 self._dispatch(event, a, b)
@@ -255,7 +244,6 @@ class Gateway:
 
     def _handle_frame(self, msg: can.Message) -> None:
         self.health.frames_rx += 1
-        self._last_frame_mono = time.monotonic()
         if msg.is_error_frame:
             self.health.error_frames += 1
             return
@@ -269,31 +257,20 @@ class Gateway:
         if frame.name in OWN_FRAMES:
             return
         if frame.name == "RIG_CLOCK":
-            self._clock_mono = time.monotonic()
-            self._clock_seen = True
-            self.clock_source = ClockSource.RIG_CLOCK
-        elif not self._clock_seen:
-            if self._bus_ts0 is None:
-                self._bus_ts0 = msg.timestamp
-            self.core.advance_time(max(self.core.rig_time_s or 0.0, msg.timestamp - self._bus_ts0))
+            self.clock.on_clock_frame(time.monotonic())
+        else:
+            bus_t = self.clock.bus_time(msg.timestamp)
+            if bus_t is not None:
+                self.core.advance_time(max(self.core.rig_time_s or 0.0, bus_t))
         for result in self.core.ingest(frame):
             self._publish_cycle(result)
 
     def _fallback_clock(self, now_mono: float) -> None:
         """Keep rig time and cycles going without RIG_CLOCK frames (real rig, or the clock died)."""
-        lc = self.cfg.link
-        if self._clock_seen and self._clock_mono is not None and now_mono - self._clock_mono < lc.clock_timeout_s:
-            self._next_fallback_cycle = 0.0
+        step_s = self.clock.timer_step(now_mono, self.core.speed)
+        if step_s is None or self.core.rig_time_s is None:
             return
-        if self._next_fallback_cycle and now_mono < self._next_fallback_cycle:
-            return
-        period = 1.0 / lc.fallback_cycle_hz
-        self._next_fallback_cycle = max(self._next_fallback_cycle + period, now_mono)
-        if self._clock_seen:
-            self.clock_source = ClockSource.EXTRAPOLATED
-        if self.core.rig_time_s is None:
-            return
-        self.core.advance_time(self.core.rig_time_s + period * self.core.speed)
+        self.core.advance_time(self.core.rig_time_s + step_s)
         self._run_cycle()
 
     def _run_cycle(self) -> None:
@@ -360,49 +337,11 @@ class Gateway:
 
     # --- telemetry ------------------------------------------------------------------------------
     def config_snapshot(self) -> dict[str, Any]:
-        return {
-            "rig_id": self.cfg.rig_id,
-            "contract_version": CONTRACT_VERSION,
-            "gateway_version": __version__,
-            "zenoh_version": getattr(zenoh, "__version__", ""),
-            "python_can_version": can.__version__,
-            "dbc_sha256": self.codec.dbc_sha256,
-            "dbc_file": self.codec.dbc_path.name,
-            "bus": self.bus_description,
-            **self.cfg.as_dict(),
-        }
+        return config_report(self)
 
     def state_snapshot(self) -> dict[str, Any]:
-        core, d = self.core, self.core.decision
-        age = None
-        if core.hoist_cmd_time_s is not None and core.rig_time_s is not None:
-            age = core.rig_time_s - core.hoist_cmd_time_s
-        cmd = core.hoist_cmd
         self._state_seq += 1
-        return {
-            "t": core.rig_time_s if core.rig_time_s is not None else 0.0,
-            "seq": self._state_seq,
-            "wall_t": time.time(),
-            "state": str(d.state),
-            "phase": str(d.phase),
-            "reasons": list(d.reasons),
-            "watchdog": {"hoist_cmd_age_s": age, "timeout_s": self.cfg.timeouts.watchdog_s,
-                         "tripped": "watchdog" in d.reasons},
-            "can": {"link_up": core.link_up, "channel": self.link.channel_info or self.bus_description,
-                    "clock_source": self.clock_source.value, "backoff_s": self.link.backoff_s,
-                    "reconnects": self.health.reconnects, "open_failures": self.link.open_failures},
-            "can_outages": self.health.outages_snapshot(),
-            "frame_ages_s": {name: core.frame_age_s(name) for name in (*WATCHED_FRAMES, "RIG_CLOCK", "INTERLOCKS")},
-            "counters": {**self.health.snapshot(), "dropped_events": self.dropped_events},
-            "hoist_mode": str(cmd.mode) if cmd is not None and d.state is GatewayState.ACTIVE else "",
-            "wob_setpoint_kg": cmd.wob_kg if cmd is not None and cmd.wob_kg is not None else 0.0,
-            "hoist_cmd_m_s": core.velocity_out_m_s,
-            "rpm_setpoint": core.rpm_target,
-            "rpm_cmd": core.rpm_out,
-            "tare_kg": core.tare_kg,
-            "speed": core.speed,
-            "autodriller": asdict(core.autodriller.components),
-        }
+        return state_report(self, self._state_seq)
 
     def publish_state(self) -> None:
         if self.latch is not None:

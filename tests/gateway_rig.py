@@ -119,7 +119,7 @@ class RigHarness:
         """Publish a payload and let the gateway handle it (re-sent if it got lost on discovery)."""
         for _ in range(tries):
             self.client.put(key, payload, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK)
-            if self.gateway.wait_event(0.5):
+            if self.gateway.wait_event(2.0):  # long enough that a loaded machine does not cause re-sends
                 self.gateway.poll()
                 return
         raise AssertionError(f"the gateway never received {key}")

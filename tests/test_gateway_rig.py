@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -158,6 +159,8 @@ def test_bad_commands_rejected_counted_and_never_acted_on(rig: RigHarness) -> No
 def test_watchdog_stops_lowering_then_lifts_off_then_spins_down(rig: RigHarness) -> None:
     rig.tag_bottom()
     drill(rig, 20.0, 12.0)
+    time.sleep(0.1)  # let any late Zenoh delivery land before the reference time is taken
+    rig.gateway.poll()
     t_last = rig.gateway.core.hoist_cmd_time_s  # rig time of the last accepted command
     pos_at_stop = None
     lowering_stopped_at = None
