@@ -39,6 +39,10 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 [[ -n $rig_id ]] || { echo "error: --rig-id is required" >&2; exit 2; }
+if [[ ! $rig_id =~ ^[A-Za-z0-9_-]{1,64}$ ]]; then
+    echo "error: rig id '$rig_id' must be 1-64 characters of [A-Za-z0-9_-]" >&2
+    exit 2
+fi
 if [[ -z $destdir && $(id -u) -ne 0 ]]; then
     echo "error: run as root, or stage with --destdir DIR" >&2
     exit 2
@@ -61,12 +65,16 @@ for unit in rigbus-router.service rigbus-gateway.service rigbus-controller.servi
 done
 install -m 644 "$here/systemd/rigbus.sysusers.conf" "$root/etc/sysusers.d/rigbus.conf"
 
-# Site configuration: never overwrite what the operator already edited.
+# Site configuration: never overwrite what the operator already edited. New copies of the
+# example TOMLs get this rig's id: the router's access control admits only rig/<rig_id>/**.
 for f in "$here"/rig/*.env "$here"/rig/*.toml; do
     [[ -e $f ]] || continue
     target="$root/etc/rigbus/$(basename "$f")"
     if [[ ! -e $target ]]; then
         install -m 640 "$f" "$target"
+        if [[ $target == *.toml ]]; then
+            sed -i -E "s/^rig_id = \"[^\"]*\"/rig_id = \"$rig_id\"/" "$target"
+        fi
     fi
 done
 

@@ -356,6 +356,9 @@ def test_install_stages_units_secrets_and_configs(tmp_path: Path) -> None:
     assert json.loads(conf.get_json("transport/link/tls/connect_certificate")) == "/etc/rigbus/tls/controller.pem"
     password = json.loads(conf.get_json("transport/auth/usrpwd/password"))
     assert password == (root / "etc/rigbus/tls/controller.password").read_text()
+    for toml in (DEPLOY / "rig").glob("*.toml"):  # the example site files get this rig's id
+        staged = (root / "etc/rigbus" / toml.name).read_text()
+        assert re.findall(r'^rig_id = "([^"]*)"', staged, re.M) == ["rigI"], toml.name
     router = json.loads(zenoh.Config.from_file(str(root / "etc/rigbus/zenoh/router.json5")).get_json("access_control"))
     assert router["rules"] and "rig/rigI/cmd/**" in json.dumps(router["rules"])
     # Re-running keeps the operator's edits and the rig's secrets.
