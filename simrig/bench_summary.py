@@ -182,7 +182,7 @@ def summarize(csv_path: str | os.PathLike[str], meta: dict[str, Any] | None = No
         "constraint_events": events,
         "max_torque_nm": _rounded(scan.max_torque_nm),
         "meas_samples": len(scan.meas_t),
-        "controller_states": len(ctl),
+        "controller_rows": len(ctl),  # meas rows with a controller state (as-of join)
         "faults": faults,
         **({"meta": meta} if meta else {}),
     }
