@@ -42,6 +42,7 @@ from tests.secure_rig import (
 
 pytestmark = [pytest.mark.security, pytest.mark.timeout(60)]
 
+
 @pytest.fixture(scope="module")
 def secure_rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureRig]:
     rig_id = f"sec{uuid.uuid4().hex[:8]}"
