@@ -20,30 +20,33 @@ the sum of the two baselines. Every loop is bounded in count and wall time.
 from __future__ import annotations
 
 import argparse
-import json
-import socket
 import struct
-import subprocess
-import sys
-import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import can
-import numpy as np
 import zenoh
 
-from gateway.bench_sink import READY_ID, STAMP_ID, STOP_ID
-from gateway.codec import RigCodec, TxCounter
+from gateway.bench_actors import (
+    STEP_FRAMES,
+    BenchRig,
+    Commander,
+    Sink,
+    can_ready,
+    can_stop,
+    free_port,
+    process,
+    stats_ms,
+    wait_port,
+    zenoh_ready,
+)
+from gateway.bench_sink import STAMP_ID
+from gateway.codec import RigCodec
 from gateway.keys import RigKeys
-from gateway.payload import ENCODING, HoistCommand, HoistMode, Measurement
+from gateway.payload import Measurement
 from gateway.zenoh_args import make_config
 
-#: Frames of one simulated rig step, the last one triggers the gateway's cycle.
-STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 #: Samples dropped at the start of every latency measurement (discovery, first-use costs).
 WARMUP = 20
 #: Pause between two latency samples, s.
@@ -62,178 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_port(port: int, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
-
-
-@contextmanager
-def _process(args: list[str]) -> Iterator[subprocess.Popen[bytes]]:
-    proc = subprocess.Popen([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        yield proc
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-
-
-def _stats_ms(samples_s: list[float]) -> dict[str, float]:
-    a = np.asarray(samples_s) * 1000.0
-    if a.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "n": 0}
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "n": int(a.size)}
-
-
-class _Rig:
-    """This process as the rig: sends rig steps on its own bus client (background or on demand)."""
-
-    def __init__(self, bus: can.BusABC, codec: RigCodec) -> None:
-        self.bus, self.codec, self.tx = bus, codec, TxCounter()
-        self.t_s = 0.0
-        self.lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def step(self, hookload_kg: float = 30.0) -> float:
-        """Send one rig step; returns perf_counter right after its last frame was sent."""
-        with self.lock:
-            self.t_s += 0.02
-            values = {
-                "RIG_CLOCK": {"time": round(self.t_s, 3), "speed": 1.0},
-                "HOIST_STATUS": {"position": 0.5, "velocity": 0.0, "state": 1, "fault": 0},
-                "TOPDRIVE_STATUS": {"rpm": 0.0, "torque": 0.0, "state": 1, "fault": 0},
-                "LOADCELL": {"hookload": hookload_kg, "overload": 0},
-            }
-            for name in STEP_FRAMES:
-                self.bus.send(self.codec.encode_message(name, values[name], self.tx.next(name)))
-            return time.perf_counter()
-
-    def start(self) -> None:
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.wait(0.02):
-            self.step()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-
-
-class _Commander:
-    """The controller side: one ``cmd/hoist`` publisher with one increasing ``seq``."""
-
-    #: Period of the keep-alive hold commands between measurements, wall s (watchdog: 0.5 s rig).
-    KEEPALIVE_S = 0.1
-
-    def __init__(self, client: zenoh.Session, keys: RigKeys) -> None:
-        self.pub = client.declare_publisher(keys.cmd_hoist, encoding=ENCODING, express=True,
-                                            congestion_control=zenoh.CongestionControl.BLOCK)
-        # Commands are stamped with the gateway's rig time as the client sees it (latest meas.t),
-        # as the contract says: a lagging gateway must not see them as from the future.
-        self.t_s = 0.0
-        self.sub = client.declare_subscriber(keys.meas, self._on_meas)
-        self.seq = 0
-        self.lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._keepalive, daemon=True)
-        self._thread.start()
-
-    def _on_meas(self, sample: zenoh.Sample) -> None:
-        self.t_s = max(self.t_s, Measurement.from_payload(sample.payload.to_bytes()).t)
-
-    def velocity(self, velocity_m_s: float) -> None:
-        with self.lock:
-            self.seq += 1
-            self.pub.put(HoistCommand(HoistMode.VELOCITY, self.seq, round(self.t_s, 3), velocity_m_s=velocity_m_s)
-                         .to_payload())
-
-    def _keepalive(self) -> None:
-        while not self._stop.wait(self.KEEPALIVE_S):
-            self.velocity(0.0)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.sub.undeclare()
-        self.pub.undeclare()
-
-
-class _Sink:
-    """A :mod:`gateway.bench_sink` process; ``with`` waits until it is ready, :meth:`result` collects."""
-
-    def __init__(self, kind: str, where: str, expected: int, ready: Callable[[float], bool]) -> None:
-        code = f"from gateway.bench_sink import main; main({kind!r}, {where!r}, {expected})"
-        self.proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                                     stderr=subprocess.DEVNULL)
-        self.kind = kind
-        if not ready(20.0):
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-            raise TimeoutError(f"the {kind} sink did not come up")
-
-    def result(self, stop: Callable[[], None]) -> dict[str, Any]:
-        try:
-            for _ in range(20):
-                if self.proc.poll() is not None:
-                    break
-                stop()
-                time.sleep(0.1)
-            stdout, _ = self.proc.communicate(timeout=30)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-        return dict(json.loads(stdout or b"{}"))
-
-
-def _zenoh_ready(session: zenoh.Session) -> tuple[Callable[[float], bool], Any]:
-    event = threading.Event()
-    sub = session.declare_subscriber("bench/ready", lambda sample: event.set())
-    return event.wait, sub
-
-
-def _can_ready(bus: can.BusABC) -> Callable[[float], bool]:
-    def ready(timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            msg = bus.recv(0.2)
-            if msg is not None and msg.arbitration_id == READY_ID:
-                return True
-        return False
-    return ready
-
-
-def _can_stop(bus: can.BusABC) -> Callable[[], None]:
-    return lambda: bus.send(can.Message(arbitration_id=STOP_ID, data=b"stop", is_extended_id=False))
-
-
 def _baseline_zenoh(endpoint_port: int, samples: int) -> list[float]:
     ep = f"tcp/127.0.0.1:{endpoint_port}"
     with zenoh.open(make_config(listen=[ep])) as session:
-        ready, ready_sub = _zenoh_ready(session)
+        ready, ready_sub = zenoh_ready(session)
         pub = session.declare_publisher("bench/baseline", express=True,
                                         congestion_control=zenoh.CongestionControl.BLOCK)
         try:
-            sink = _Sink("zenoh-stamp", ep, samples + WARMUP, ready)
+            sink = Sink("zenoh-stamp", ep, samples + WARMUP, ready)
             for _ in range(samples + WARMUP + 100):  # extra puts cover any lost right after discovery
                 pub.put(struct.pack("<d", time.perf_counter()))
                 time.sleep(PACE_S)
@@ -248,12 +87,12 @@ def _baseline_zenoh(endpoint_port: int, samples: int) -> list[float]:
 def _baseline_can(url: str, samples: int) -> list[float]:
     bus = can.Bus(interface="remote", channel=url)
     try:
-        sink = _Sink("can-stamp", url, samples + WARMUP, _can_ready(bus))
+        sink = Sink("can-stamp", url, samples + WARMUP, can_ready(bus))
         for _ in range(samples + WARMUP):
             bus.send(can.Message(arbitration_id=STAMP_ID, data=struct.pack("<d", time.perf_counter()),
                                  is_extended_id=False))
             time.sleep(PACE_S)
-        return list(sink.result(_can_stop(bus))["latencies"])[WARMUP:]
+        return list(sink.result(can_stop(bus))["latencies"])[WARMUP:]
     finally:
         bus.shutdown()
 
@@ -265,27 +104,27 @@ def _paired(sent: dict[float, float], arrivals: list[list[float]]) -> list[float
     return [got[k] - sent[k] for k in keys if k in got]
 
 
-def _cmd_to_can(commander: _Commander, url: str, samples: int) -> list[float]:
+def _cmd_to_can(commander: Commander, url: str, samples: int) -> list[float]:
     watch = can.Bus(interface="remote", channel=url)
     sent: dict[float, float] = {}
     try:
-        sink = _Sink("hoist", url, samples + WARMUP, _can_ready(watch))
+        sink = Sink("hoist", url, samples + WARMUP, can_ready(watch))
         for i in range(samples + WARMUP):
             velocity = round((i + 1) * 1e-6, 7)  # distinct per sample, never 0 (the hold value)
             sent[velocity] = time.perf_counter()
             commander.velocity(velocity)
             time.sleep(PACE_S)
-        return _paired(sent, sink.result(_can_stop(watch))["arrivals"])
+        return _paired(sent, sink.result(can_stop(watch))["arrivals"])
     finally:
         watch.shutdown()
 
 
-def _can_to_meas(client: zenoh.Session, commander: _Commander, endpoint: str, rig: _Rig, samples: int
+def _can_to_meas(client: zenoh.Session, commander: Commander, endpoint: str, rig: BenchRig, samples: int
                  ) -> list[float]:
-    ready, ready_sub = _zenoh_ready(client)
+    ready, ready_sub = zenoh_ready(client)
     sent: dict[float, float] = {}
     try:
-        sink = _Sink("meas", endpoint, samples + WARMUP, ready)
+        sink = Sink("meas", endpoint, samples + WARMUP, ready)
         for i in range(samples + WARMUP):
             hookload = round(30.0 + (i + 1) * 0.01, 3)
             sent[hookload] = rig.step(hookload)
@@ -297,7 +136,7 @@ def _can_to_meas(client: zenoh.Session, commander: _Commander, endpoint: str, ri
         ready_sub.undeclare()
 
 
-def _lossless_rate(client: zenoh.Session, keys: RigKeys, commander: _Commander, rig: _Rig, rate_seconds: float
+def _lossless_rate(client: zenoh.Session, keys: RigKeys, commander: Commander, rig: BenchRig, rate_seconds: float
                    ) -> tuple[float, list[dict[str, Any]]]:
     seen: set[float] = set()
     sub = client.declare_subscriber(
@@ -308,7 +147,7 @@ def _lossless_rate(client: zenoh.Session, keys: RigKeys, commander: _Commander, 
         sub.undeclare()
 
 
-def _rate_search(seen: set[float], commander: _Commander, rig: _Rig, rate_seconds: float
+def _rate_search(seen: set[float], commander: Commander, rig: BenchRig, rate_seconds: float
                  ) -> tuple[float, list[dict[str, Any]]]:
     best = 0.0
     table = []
@@ -351,23 +190,23 @@ def run_bench(samples: int = 400, rate_seconds: float = 1.0, rounds: int = 4,
     how to start the gateway (``python <gateway_cmd> run ...``).
     """
     codec = RigCodec()
-    can_port, z_port, base_port = _free_port(), _free_port(), _free_port()
+    can_port, z_port, base_port = free_port(), free_port(), free_port()
     url = f"ws://127.0.0.1:{can_port}/"
     channel = f"rigbus-bench-{uuid.uuid4().hex[:8]}"
     per_round = max(10, samples // max(1, rounds))
     lat: dict[str, list[float]] = {"baseline_zenoh": [], "baseline_can": [], "cmd_to_can": [], "can_to_meas": []}
     results: dict[str, Any] = {}
-    with _process(["-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1", "-p", str(can_port)]):
-        _wait_port(can_port)
+    with process(["-m", "can_remote", "-i", "virtual", "-c", channel, "-H", "127.0.0.1", "-p", str(can_port)]):
+        wait_port(can_port)
         endpoint = f"tcp/127.0.0.1:{z_port}"
-        with _process([*gateway_cmd, "run", "-i", "remote", "-c", url, "-l", endpoint]):
-            _wait_port(z_port)
+        with process([*gateway_cmd, "run", "-i", "remote", "-c", url, "-l", endpoint]):
+            wait_port(z_port)
             keys = RigKeys()
             rig_bus = can.Bus(interface="remote", channel=url)
-            rig = _Rig(rig_bus, codec)
+            rig = BenchRig(rig_bus, codec)
             try:
                 with zenoh.open(make_config(connect=[endpoint])) as client:
-                    commander = _Commander(client, keys)
+                    commander = Commander(client, keys)
                     rig.start()  # 50 Hz rig steps in the background all along
                     time.sleep(1.0)  # discovery, first cycles
                     for _ in range(max(1, rounds)):
@@ -383,7 +222,7 @@ def run_bench(samples: int = 400, rate_seconds: float = 1.0, rounds: int = 4,
             finally:
                 rig.stop()
                 rig_bus.shutdown()
-    results.update({name: _stats_ms(values) for name, values in lat.items()})
+    results.update({name: stats_ms(values) for name, values in lat.items()})
     base_p99 = results["baseline_zenoh"]["p99"] + results["baseline_can"]["p99"]
     base_p50 = results["baseline_zenoh"]["p50"] + results["baseline_can"]["p50"]
     flat = {

@@ -33,6 +33,9 @@ from gateway.payload import Measurement
 from gateway.zenoh_args import make_config
 
 READY_ID, STAMP_ID, STOP_ID = 0x7F1, 0x7F0, 0x7F2
+#: Values of the background traffic (hold commands, idle rig steps): not measured samples.
+IDLE_VELOCITY_M_S = 0.0
+IDLE_HOOKLOAD_KG = 30.0
 #: Longest a sink runs, s.
 MAX_RUN_S = 60.0
 
@@ -56,9 +59,12 @@ def _zenoh_sink(kind: str, where: str, expected: int) -> dict[str, Any]:
             n = len(latencies)
         else:
             try:
-                arrivals.setdefault(round(Measurement.from_payload(data).hookload_kg, 3), now)
+                hookload = round(Measurement.from_payload(data).hookload_kg, 3)
             except PayloadError:
                 return
+            if hookload == IDLE_HOOKLOAD_KG:
+                return
+            arrivals.setdefault(hookload, now)
             n = len(arrivals)
         if n >= expected:
             done.set()
@@ -102,7 +108,9 @@ def _can_sink(kind: str, where: str, expected: int) -> dict[str, Any]:
                     frame = codec.decode_message(msg)
                 except FrameError:
                     continue
-                arrivals.setdefault(round(frame.signals["velocity_setpoint"], 7), now)
+                velocity = round(frame.signals["velocity_setpoint"], 7)
+                if velocity != IDLE_VELOCITY_M_S:
+                    arrivals.setdefault(velocity, now)
     finally:
         bus.shutdown()
     if kind == "can-stamp":
