@@ -66,6 +66,8 @@ class ControllerLoop:
     GATEWAY_STATE_TIMEOUT_S = 2.0
     #: Queue wait per iteration, s (wall): bounds the reaction time to stop requests and timeouts.
     WAIT_S = 0.05
+    #: Most events handled before the loop sends the command for the newest measurement.
+    MAX_BATCH = 500
     #: dt above this (rig s) is treated as a gap: the program steps with this dt instead.
     MAX_DT_S = 0.2
     #: Re-tag attempts after halts before the controller stays halted (default of ``max_resumes``).
@@ -178,7 +180,8 @@ class ControllerLoop:
             event = self._events.get(timeout=self.WAIT_S)
         except queue.Empty:
             return None
-        while True:
+        # Bounded: under a flood the loop still gets to send a command and check its timeouts.
+        for _ in range(self.MAX_BATCH):
             kind, data = event
             if kind is EventKind.MEAS:
                 cmd = self._handle_meas(data, now) or cmd
@@ -197,6 +200,7 @@ class ControllerLoop:
                 event = self._events.get_nowait()
             except queue.Empty:
                 return cmd
+        return cmd
 
     def _handle_meas(self, data: bytes, now: float) -> Commands | None:
         try:

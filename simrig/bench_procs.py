@@ -55,6 +55,8 @@ class ProcessSet:
     PROGRESS_PERIOD_S = 0.5
     #: Wall-time slack on top of duration/speed before the bench gives up, s.
     WALL_SLACK_S = 120.0
+    #: Poll period while waiting for a process to come up, s.
+    POLL_S = 0.05
     #: Telemetry tools (export, plot) must finish within this, s.
     TOOL_TIMEOUT_S = 300.0
 
@@ -80,13 +82,15 @@ class ProcessSet:
 
     def _wait_for(self, what: str, ready: Any, child: Child) -> None:
         deadline = time.monotonic() + self.STARTUP_TIMEOUT_S
-        while time.monotonic() < deadline:
+        for _ in range(int(self.STARTUP_TIMEOUT_S / self.POLL_S) + 1):
+            if time.monotonic() >= deadline:
+                break
             if child.popen.poll() is not None:
                 raise ConfigError(f"{child.name} exited with {child.popen.returncode} while starting "
                                   f"(see {self.run_dir / (child.name + '.log')})")
             if ready():
                 return
-            time.sleep(0.05)
+            time.sleep(self.POLL_S)
         raise ConfigError(f"{what} not ready after {self.STARTUP_TIMEOUT_S:g} s")
 
     def run(self, cmds: dict[str, list[str]], can_port: int | None, duration_s: float, speed: float,
@@ -143,8 +147,13 @@ class ProcessSet:
         finishing = False
         finish_deadline = math.inf
         ctl = self.children["controller"]
-        while True:
-            stop.wait(self.PROGRESS_PERIOD_S)
+        # Bounded in count as well as by the wall deadline (each pass waits one progress period).
+        passes = int((wall_deadline - time.monotonic() + self.STOP_GRACE_S) / self.PROGRESS_PERIOD_S) + 2
+        for _ in range(passes):
+            if finishing:
+                time.sleep(self.PROGRESS_PERIOD_S)  # stop may be set: waiting on it would not wait
+            else:
+                stop.wait(self.PROGRESS_PERIOD_S)
             self.progress()
             if ctl.popen.poll() is not None:
                 return faults
@@ -168,6 +177,8 @@ class ProcessSet:
             elif finishing and now > finish_deadline:
                 faults.append("controller did not finish within the grace time")
                 return faults
+        faults.append("bench watch loop ran out of passes")
+        return faults
 
     def progress(self) -> None:
         """Write the one-line status (``\\r``, no newline)."""

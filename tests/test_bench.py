@@ -84,7 +84,9 @@ def test_ctrl_c_stops_every_child_and_still_summarises(tmp_path: Path) -> None:
     proc = _bench(tmp_path, "--speed", "10")
     deadline = time.monotonic() + 60
     run: Path | None = None
-    while time.monotonic() < deadline:  # wait until the controller is up and working
+    for _ in range(300):  # wait (bounded: 60 s, 300 polls) until the controller is up and working
+        if time.monotonic() > deadline:
+            break
         dirs = list((tmp_path / "runs").glob("*/controller.log")) if (tmp_path / "runs").exists() else []
         if dirs and b"TAG_BOTTOM" in dirs[0].read_bytes():
             run = dirs[0].parent

@@ -60,7 +60,9 @@ class LoopRig:
             if i % 20 == 0:
                 self.rig.gateway.publish_state()
             deadline = time.monotonic() + self.STEP_WAIT_S
-            while self.loop.stats.meas == seen and time.monotonic() < deadline:
+            for _ in range(int(self.STEP_WAIT_S / 0.0002)):
+                if self.loop.stats.meas != seen or time.monotonic() > deadline:
+                    break
                 time.sleep(0.0002)
             time.sleep(0.0002)  # let the loop publish its command before the gateway polls
 
