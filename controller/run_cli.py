@@ -54,7 +54,10 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--target-depth", type=float, default=None, metavar="M",
                    help="stop at this depth below the tag point, m")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="leave after this many wall seconds")
-    p.add_argument("--exit-when-done", action="store_true", help="leave once the program is DONE")
+    p.add_argument("--exit-when-done", action="store_true",
+                   help="leave once the program is DONE (or halted with every resume used)")
+    p.add_argument("--max-resumes", type=int, default=None, metavar="N",
+                   help="re-tag attempts after halts before staying halted (default: config, else 5)")
     add_zenoh_arguments(p)
     p.set_defaults(func=run_command)
     return p
@@ -74,6 +77,10 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
         cfg.program.target_depth_m = args.target_depth
     if args.exit_when_done:
         cfg.loop.exit_when_done = True
+    if args.max_resumes is not None:
+        if args.max_resumes < 0:
+            raise ConfigError(f"--max-resumes must be >= 0, got {args.max_resumes}")
+        cfg.loop.max_resumes = args.max_resumes
     return cfg
 
 

@@ -102,6 +102,9 @@ def make_run_dir(out_dir: Path) -> Path:
     raise FileExistsError(f"cannot create a run folder under {out_dir}")
 
 
+#: Re-tag attempts the bench's controller gets: on a loaded machine the gateway may safe-stop
+#: now and then; each resume costs a tag, the ramps and one excitation period of rig time.
+BENCH_MAX_RESUMES = 15
 #: Simulation speed per doubling of the gateway's rig-time timeouts (see gateway_config_text).
 TIMEOUT_SPEED_SCALE = 2.0
 
@@ -140,7 +143,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
     # Each child also gets its own time bound, so none outlives a bench that was SIGKILLed.
     wall_s = f"{opts.duration_s / opts.speed + ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S:.0f}"
     rig_s = f"{opts.duration_s + opts.speed * (ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S):.0f}"
-    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--duration", wall_s, "--seeker", opts.seeker,
+    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--duration", wall_s,
+           "--max-resumes", str(BENCH_MAX_RESUMES), "--seeker", opts.seeker,
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
     if opts.torque_limit_nm is not None:
         ctl += ["--torque-limit", str(opts.torque_limit_nm)]
