@@ -37,6 +37,17 @@ MAX_RSS_GROWTH = 0.10
 P99_GROWTH = 2.0
 P99_SLACK_MS = 5.0
 
+#: The gateway's Zenoh transport for the soak: 16 batches per data queue instead of 2. ``meas``
+#: goes out express with congestion control DROP, and zenoh drops a sample after 1 ms without a
+#: free batch; with 2 batches a 5 ms scheduling stall of the gateway's TX thread (common on a
+#: shared 2-core machine) drops samples at 400 meas/s. 16 batches absorb ~40 ms at --speed 8.
+GATEWAY_ZENOH_JSON5 = """{
+  scouting: { multicast: { enabled: false } },
+  transport: { link: { tx: { lease: 1000, queue: { size: { data: 16, data_high: 16, real_time: 16,
+                                                             interactive_high: 16, interactive_low: 16 } } } } },
+}
+"""
+
 pytestmark = [pytest.mark.soak, pytest.mark.timeout(MAX_WALL_S + 120)]
 
 
@@ -47,7 +58,7 @@ def percentile_ms(values: list[float], q: float) -> float:
 def test_soak_one_hour_rig_time(tmp_path: Path) -> None:
     opts = RigOptions(speed=SPEED, gateway_toml=gateway_config_text(LabRigConfig(), SPEED),
                       controller_toml=CONTROLLER_TOML, max_wall_s=MAX_WALL_S + 60, keep_meas=False,
-                      tap_frames=False)
+                      tap_frames=False, gateway_zenoh_json5=GATEWAY_ZENOH_JSON5)
     rig = RigProcesses(tmp_path, opts)
     latencies: dict[int, list[float]] = {}
     seq_gaps = [0, -1]  # gaps seen by this subscriber, last seq

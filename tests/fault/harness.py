@@ -447,6 +447,8 @@ class RigOptions:
     max_wall_s: float = 600.0
     keep_meas: bool = True
     tap_frames: bool = True  # False: the CAN tap keeps only RIG_CLOCK arrival times (long runs)
+    #: Zenoh json5 for the gateway (``--zenoh-config``), e.g. deeper transmit queues; None: defaults.
+    gateway_zenoh_json5: str | None = None
 
 
 class RigProcesses:
@@ -521,12 +523,20 @@ class RigProcesses:
                                         "-e", self.router, "-l", self.gateway_endpoint, "--rig-id", self.rig_id,
                                         "--config", str(self.dir / "gateway.toml"),
                                         "--latch-file", str(self.dir / "gateway.estop"),
+                                        *self._gateway_zenoh_args(),
                                         "--duration", str(self.opts.max_wall_s)], self.dir).start()
         if wait:
             n = len(self.telemetry.gateway_states)
             wait_until(lambda: len(self.telemetry.gateway_states) > n and self.telemetry.alive("gateway") is True,
                        self.START_TIMEOUT_S, "the gateway's first state/gateway and liveliness token")
         return self.gateway
+
+    def _gateway_zenoh_args(self) -> list[str]:
+        if self.opts.gateway_zenoh_json5 is None:
+            return []
+        path = self.dir / "gateway-zenoh.json5"
+        path.write_text(self.opts.gateway_zenoh_json5)
+        return ["--zenoh-config", str(path)]
 
     def start_controller(self) -> Proc:
         self._retire(self.controller)
