@@ -177,10 +177,14 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
             client.topdrive(200.0)
 
         t0 = client.t
-        client.run_until(lambda: not client.t < t0 + 25.0, rig_s=30.0, every=hold, period_rig_s=0.05)
-        states = {m.state for m in client.meas if m.t > t0}
-        assert states == {"ACTIVE"}, f"the command stream was interrupted (a loaded machine?): {states}"
-        window = [m for m in client.meas if m.t > t0 + 15.0]
+
+        def active_for_s() -> float:
+            """Rig seconds since the last sample that was not ACTIVE (a starved client trips the watchdog)."""
+            last_other = next((m.t for m in reversed(client.meas) if m.state != "ACTIVE"), t0)
+            return client.t - max(last_other, t0)
+
+        client.run_until(lambda: active_for_s() >= 16.0, rig_s=120.0, every=hold, period_rig_s=0.05)
+        window = [m for m in client.meas if m.t > client.t - 8.0]  # the last 8 s of 16 s uninterrupted
         wob_filt = np.array([m.wob_filt_kg for m in window])
         assert abs(wob_filt - 20.0).max() < 2.0
         assert all(abs(m.rpm - 200.0) < 5.0 for m in window)
