@@ -316,6 +316,8 @@ def test_gateway_unit_waits_for_the_can_interface() -> None:
     after = " ".join(unit["Unit.After"])
     assert "sys-subsystem-net-devices-can0.device" in after and "rigbus-can@can0.service" in after
     assert "AF_CAN" in unit["Service.RestrictAddressFamilies"][0]
+    # $STATE_DIRECTORY is where the gateway persists its e-stop latch (writable under ProtectSystem=strict).
+    assert unit["Service.StateDirectory"] == ["rigbus"]
     can = _unit("rigbus-can@.service")
     assert can["Service.CapabilityBoundingSet"] == ["CAP_NET_ADMIN"]
     assert "setup-can.sh %i" in can["Service.ExecStart"][0]
