@@ -16,6 +16,8 @@ import zenoh
 #: Link lease used by rigbus unless a config file says otherwise, ms. Short, so a hung peer
 #: (SIGSTOP) is noticed in about a second instead of the default 10 s.
 DEFAULT_LEASE_MS = 1000
+#: Listen endpoint used when none is given and no config file is loaded.
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,6 +54,11 @@ def make_config(
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    elif not config_file and mode in (None, "peer"):
+        # Zenoh's built-in peer default is tcp/[::]:0, a random port on every interface. Without
+        # an explicit endpoint or a deploy config, listen on loopback only (peers on this machine
+        # can still reach each other directly, nothing outside can reach us).
+        conf.insert_json5("listen/endpoints", json.dumps([LOOPBACK_ANY_PORT]))
     if not config_file or not multicast_scouting:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     if lease_ms is not None or not config_file:
