@@ -126,10 +126,13 @@ class ControlCore:
     def set_link(self, up: bool) -> None:
         """CAN link up/down: a lost link is handled at once (LINK_LOST), not at the next cycle."""
         self.link_up = up
+        before = self.supervisor.state
         if up:
             self.forget_frames()
+            if before is GatewayState.LINK_LOST and self.rig_time_s is not None:
+                self.decision = self.supervisor.step(self._inputs(self.rig_time_s))  # -> SAFE_STOP at once
+                logger.warning("state %s -> %s (CAN link back)", before, self.decision.state)
             return
-        before = self.supervisor.state
         self.decision = self.supervisor.step(self._inputs(self.rig_time_s or 0.0))
         if self.decision.state is not before:
             logger.warning("state %s -> %s (CAN link lost)", before, self.decision.state)
