@@ -85,14 +85,17 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
 
 
 def zenoh_config(args: argparse.Namespace, cfg: ControllerConfig) -> zenoh.Config:
-    """Zenoh config: command line first, then ``[zenoh]``, then :data:`DEFAULT_CONNECT`."""
+    """Zenoh config: command line first, then ``[zenoh]``, then :data:`DEFAULT_CONNECT` (unless a file is given)."""
     z = cfg.zenoh
     connect = args.connect or z.connect
     listen = args.listen or z.listen
-    if not connect and not listen:
+    config_file = args.zenoh_config or z.config_file
+    # A Zenoh config file names its own endpoints (the secure deploy configs do): the default
+    # endpoint applies only when nothing at all says where the gateway is.
+    if not connect and not listen and not config_file:
         connect = [DEFAULT_CONNECT]
     return make_config(mode=args.mode or z.mode, connect=connect, listen=listen,
-                       config_file=args.zenoh_config or z.config_file,
+                       config_file=config_file,
                        multicast_scouting=args.multicast_scouting, lease_ms=args.lease_ms)
 
 
