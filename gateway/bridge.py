@@ -64,6 +64,8 @@ class Gateway:
         vmin, vmax = self.codec.signal_range("HOIST_CMD", "velocity_setpoint")
         if cfg.limits.max_hoist_speed_m_s > min(-vmin, vmax):
             raise ConfigError(f"limits.max_hoist_speed_m_s exceeds the DBC range of HOIST_CMD ({vmax} m/s)")
+        if cfg.pump.flow_lpm > self.codec.signal_range("PUMP_CMD", "flow_setpoint")[1]:
+            raise ConfigError("pump.flow_lpm exceeds the DBC range of PUMP_CMD")
         self.keys = RigKeys(cfg.rig_id)
         self.health = Health()
         self.core = ControlCore(cfg, self.health)
@@ -133,7 +135,7 @@ class Gateway:
             return
         hold = {"velocity_setpoint": 0.0, "enable": 0, "reset": 0}
         spin_down = {"rpm_setpoint": 0.0, "enable": 0, "reset": 0}
-        self._send(DriveCommands(hold, spin_down))
+        self._send(DriveCommands(hold, spin_down, {"flow_setpoint": 0.0, "enable": 0}))
 
     def __enter__(self) -> Gateway:
         self.start()
@@ -287,7 +289,8 @@ class Gateway:
             self.publish_state()
 
     def _send(self, commands: DriveCommands) -> None:
-        for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive)):
+        for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive),
+                              ("PUMP_CMD", commands.pump)):
             if signals is None or not self.link.up:
                 continue
             try:

@@ -92,6 +92,13 @@ class LoadcellConfig:
 
 
 @dataclass(frozen=True)
+class PumpConfig:
+    """Mud pump (PUMP_CMD): circulating while the rig drills or stops safely."""
+
+    flow_lpm: float = 10.0  # flow while ACTIVE or in SAFE_STOP (Article 2: 10 l/min); 0 = pump never runs
+
+
+@dataclass(frozen=True)
 class PublishConfig:
     """Zenoh publication rates."""
 
@@ -109,6 +116,7 @@ class GatewayConfig:
     safe_stop: SafeStopConfig = field(default_factory=SafeStopConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     loadcell: LoadcellConfig = field(default_factory=LoadcellConfig)
+    pump: PumpConfig = field(default_factory=PumpConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
 
     def __post_init__(self) -> None:
@@ -142,10 +150,11 @@ _SECTIONS: dict[str, type] = {
     "safe_stop": SafeStopConfig,
     "link": LinkConfig,
     "loadcell": LoadcellConfig,
+    "pump": PumpConfig,
     "publish": PublishConfig,
 }
 #: Fields that may be zero or negative (all others must be finite and > 0).
-_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg"}
+_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg", "flow_lpm"}
 
 
 def _section(name: str, cls: type, table: Any) -> Any:

@@ -45,6 +45,7 @@ class DriveCommands:
 
     hoist: dict[str, float | int] | None
     topdrive: dict[str, float | int] | None
+    pump: dict[str, float | int] | None = None  # only when due (DBC cycle 100 ms) or on a state change
 
 
 CycleResult = tuple[DriveCommands, Measurement | None]
@@ -57,6 +58,8 @@ class ControlCore:
     MAX_DT_S = 0.1
     #: A rig clock this far behind the last one means the rig restarted, s.
     CLOCK_JUMP_S = 1.0
+    #: PUMP_CMD goes out every this many cycles (its DBC cycle time is 100 ms).
+    PUMP_EVERY_CYCLES = 5
     #: Minimum rig time between automatic resets of a comm_timeout-only drive fault, s.
     AUTO_RESET_INTERVAL_S = 0.5
 
@@ -235,6 +238,9 @@ class ControlCore:
                 self._stop_everything()
         self._auto_reset(now)
         commands = self.drive_commands(dt)
+        pump_due = self.health.cycles % self.PUMP_EVERY_CYCLES == 0 or self.decision.state is not previous_state
+        if commands.hoist is not None and pump_due:
+            commands = DriveCommands(commands.hoist, commands.topdrive, self.pump_command())
         return commands, self.measurement(now)
 
     def _auto_reset(self, now_s: float) -> None:
@@ -266,6 +272,11 @@ class ControlCore:
         hoist = {"velocity_setpoint": velocity, "enable": int(d.hoist is not HoistAction.QUICK_STOP), "reset": reset}
         td = {"rpm_setpoint": self.rpm_out, "enable": int(d.topdrive is not TopdriveAction.QUICK_STOP), "reset": reset}
         return DriveCommands(hoist, td)
+
+    def pump_command(self) -> dict[str, float | int]:
+        """PUMP_CMD signals: circulate while drilling or stopping safely, off otherwise."""
+        on = self.decision.state in (GatewayState.ACTIVE, GatewayState.SAFE_STOP) and self.cfg.pump.flow_lpm > 0
+        return {"flow_setpoint": self.cfg.pump.flow_lpm if on else 0.0, "enable": int(on)}
 
     def _hoist_velocity(self, action: HoistAction, dt_s: float) -> float:
         lim = self.cfg.limits

@@ -73,6 +73,7 @@ def test_wob_mode_tracks_setpoint_steps_in_concrete_a(rig: RigHarness) -> None:
     assert len(rig.meas) >= 0.99 * rig.node.steps  # meas is best effort (DROP), but nearly all arrive
     last = rig.meas[-1]
     assert last.on_bottom and last.state == "ACTIVE" and abs(last.wob_kg - (last.hookload_kg - 30.0)) < 1e-9
+    assert abs(last.flow_lpm - rig.cfg.pump.flow_lpm) < 0.5  # the gateway runs the pump while drilling
 
 
 def test_torque_limit_backs_the_autodriller_off() -> None:
@@ -183,6 +184,8 @@ def test_watchdog_stops_lowering_then_lifts_off_then_spins_down(rig: RigHarness)
     s = rig.node.rig.state
     assert pos_at_stop - s.block_pos_true_m >= rig.cfg.safe_stop.clearance_m  # lifted above the bottom
     assert not s.on_bottom and abs(s.rpm_true) < 2.0 and rig.state == "IDLE"
+    rig.step(100)
+    assert rig.node.rig.state.flow_lpm < 0.5  # and stops it in IDLE
     reasons = {r for st in rig.states for r in st["reasons"]}
     assert "watchdog" in reasons
     sequence = [p for p, _ in itertools.groupby(phases)]
