@@ -96,10 +96,11 @@ def gateway_rows(r: Run) -> list[Row]:
         p50, p99 = j.get(f"{key}_p50_ms"), j.get(f"{key}_p99_ms")
         rows.append(Row(f"{label}, p50 / p99", f"{_fmt(p50)} / {_fmt(p99)} ms",
                         f"raw Zenoh + raw CAN hop {_fmt(base50)} / {_fmt(base99)} ms",
-                        f"{_ratio(p50, base50)} / {_ratio(p99, base99)}"))
+                        f"{_ratio(p50, base50)} / {_ratio(p99, base99)} the baseline"))
     fps = j.get("max_lossless_fps")
     rows.append(Row("highest loss-free bridged frame rate", _fmt(fps, " frames/s", 0),
-                    f"CAN 1 Mbit/s worst case {CAN_LIMIT_FPS:,} frames/s", _ratio(fps, CAN_LIMIT_FPS, 2)))
+                    f"CAN 1 Mbit/s worst case {CAN_LIMIT_FPS:,} frames/s",
+                    f"{_ratio(fps, CAN_LIMIT_FPS, 2)} the CAN limit"))
     return rows
 
 
@@ -108,17 +109,19 @@ def controller_rows(r: Run) -> list[Row]:
     for m in re.finditer(r"^(Wob\S+)\s+(\d+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s*$", r.stdout, re.MULTILINE):
         name, window, step, naive = m.group(1), m.group(2), float(m.group(3)), float(m.group(4))
         rows.append(Row(f"controller step cost, {name} (window {window})", f"{step:.1f} us",
-                        f"naive numpy window solve {naive:.1f} us", _ratio(naive, step)))
+                        f"naive numpy window solve {naive:.1f} us", f"{_ratio(naive, step)} faster"))
     return rows or [Row("controller step cost", "not measured", "-", "-")]
 
 
 def simrig_rows(r: Run) -> list[Row]:
     base = _num(r"^baseline \(no-op plant\)\s+([\d,]+)", r.stdout)
+    target = _num(r"the (\d+)x target", r.stdout)
     rows = []
     for label, pattern in (("simrig real-time factor, physics (LabRig.step)", r"^LabRig\.step \(drilling\)\s+([\d,]+)"),
                            ("simrig real-time factor, CAN node step", r"^SimRigNode\.step[^\d]*([\d,]+)")):
         rtf = _num(pattern, r.stdout)
-        rows.append(Row(label, _fmt(rtf, "x real time", 0), f"no-op loop {_fmt(base, 'x', 0)}", _ratio(rtf, base, 3)))
+        rows.append(Row(label, _fmt(rtf, "x real time", 0), f"no-op loop {_fmt(base, 'x', 0)}",
+                        f"{_ratio(rtf, target, 2)} the {_fmt(target, 'x', 0)} target" if "physics" in label else "-"))
     return rows
 
 
@@ -139,7 +142,7 @@ def es_rows(r: Run) -> list[Row]:
             base += f" ({missed} of {len(pairs)} runs never reached it)"
         rows.append(Row(f"ES convergence to 95 % of the optimum, {plant} (mean of {len(pairs)} noisy runs)",
                         f"{proposed:.0f} s rig", base,
-                        _ratio(sum(classical) / len(classical), proposed, 2) if classical else "-"))
+                        f"{_ratio(sum(classical) / len(classical), proposed, 2)} faster" if classical else "-"))
     return rows
 
 
@@ -147,7 +150,7 @@ def recorder_rows(r: Run) -> list[Row]:
     base = _num(r"^baseline: framed write \+ flush\s+([\d.]+)", r.stdout)
     full = _num(r"^recorder path: decode \+ gaps \+ write\s+([\d.]+)", r.stdout)
     return [Row("telemetry recorder cost per sample", _fmt(full, " us"), f"bare framed write {_fmt(base, ' us')}",
-                _ratio(full, base))]
+                f"{_ratio(full, base)} the baseline")]
 
 
 EXTRACTORS: dict[str, Callable[[Run], list[Row]]] = {
