@@ -58,6 +58,8 @@ class ControlCore:
     MAX_DT_S = 0.1
     #: A rig clock this far behind the last one means the rig restarted, s.
     CLOCK_JUMP_S = 1.0
+    #: Rig seconds between two warnings about rejected commands of the same reason (others: DEBUG).
+    REJECT_LOG_INTERVAL_S = 1.0
     #: PUMP_CMD goes out every this many cycles (its DBC cycle time is 100 ms).
     PUMP_EVERY_CYCLES = 5
     #: Minimum rig time between automatic resets of a comm_timeout-only drive fault, s.
@@ -87,6 +89,7 @@ class ControlCore:
         self._last_auto_reset_s = -float("inf")
         self.auto_resets = 0
         self.cycle_pending = False
+        self._reject_logged_s: dict[str, float] = {}
         self._since_cycle: set[str] = set()
         self._last_cycle_s: float | None = None
         self.meas_seq = 0
@@ -156,7 +159,14 @@ class ControlCore:
         if not verdict.accepted:
             self.health.commands_rejected[str(verdict.reason)] += 1
             self.health.commands_rejected_by_key[str(kind)] += 1
-            logger.warning("rejected cmd/%s (%s): %s", kind, verdict.reason, verdict.message)
+            # A flood of bad commands must not flood the log: one warning per reason per rig second.
+            t_log = now if now is not None else 0.0
+            key = str(verdict.reason)
+            if t_log - self._reject_logged_s.get(key, -float("inf")) >= self.REJECT_LOG_INTERVAL_S:
+                self._reject_logged_s[key] = t_log
+                logger.warning("rejected cmd/%s (%s): %s", kind, verdict.reason, verdict.message)
+            else:
+                logger.debug("rejected cmd/%s (%s): %s", kind, verdict.reason, verdict.message)
             return verdict
         self.health.commands_accepted[str(kind)] += 1
         for name in verdict.clamped:
