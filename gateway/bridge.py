@@ -22,7 +22,7 @@ import can
 import zenoh
 
 from gateway.canlink import BusFactory, CanLink
-from gateway.codec import CounterTracker, RigCodec, TxCounter
+from gateway.codec import RigCodec, TxCounter
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
 from gateway.control import ControlCore, CycleResult, DriveCommands
@@ -33,6 +33,7 @@ from gateway.latch import EstopLatchFile
 from gateway.payload import ENCODING, pack
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
+from gateway.rxcounter import ResyncingCounterTracker
 from gateway.safety import GatewayState
 
 logger = logging.getLogger(__name__)
@@ -71,7 +72,7 @@ class Gateway:
         self.core = ControlCore(cfg, self.health)
         self.core.link_up = False
         self.tx = TxCounter()
-        self.rx = CounterTracker()
+        self.rx = ResyncingCounterTracker()
         self.bus_description = bus_description
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
         self.latch = EstopLatchFile(latch_path) if latch_path is not None else None

@@ -16,8 +16,9 @@ States (:class:`GatewayState`) and transitions::
     ESTOP     --cmd/reset with the interlock released-->  IDLE
 
 Safe stop sequence (:class:`SafeStopPhase`): HALT (hoist quick stop for ``halt_s``), LIFT_OFF
-(hoist up at ``liftoff_speed_m_s`` until the filtered WOB is below ``wob_threshold_kg``, then
-``clearance_m`` further; stops at the upper travel limit or after ``max_liftoff_s``), SPIN_DOWN
+if the bit is on bottom (hoist up at ``liftoff_speed_m_s`` until the filtered WOB is below
+``wob_threshold_kg``, then ``clearance_m`` further; stops at the upper travel limit or after
+``max_liftoff_s``), SPIN_DOWN
 (top drive ramps to 0), DONE. Without fresh load-cell/hoist data it halts rather than lifts blind.
 """
 
@@ -209,7 +210,9 @@ class SafetySupervisor:
 
         data_ok = fresh("LOADCELL") and fresh("HOIST_STATUS")
         if self.phase is SafeStopPhase.HALT and now - self._phase_start_s >= ss.halt_s and data_ok:
-            self._set_phase(SafeStopPhase.LIFT_OFF, now)
+            # Lift only a bit that is on bottom: an idle rig hanging off bottom does not move.
+            on_bottom = inp.wob_filt_kg >= ss.wob_threshold_kg
+            self._set_phase(SafeStopPhase.LIFT_OFF if on_bottom else SafeStopPhase.SPIN_DOWN, now)
         elif self.phase is SafeStopPhase.HALT and not fresh("HOIST_STATUS") and now - self._phase_start_s >= ss.halt_s:
             self._set_phase(SafeStopPhase.SPIN_DOWN, now)  # hoist silent: nothing to lift with
         elif self.phase is SafeStopPhase.LIFT_OFF:

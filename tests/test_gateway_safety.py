@@ -131,3 +131,10 @@ def test_link_loss_then_safe_stop_then_idle() -> None:
     assert d.state is GatewayState.LINK_LOST and d.reasons == ("link_lost",) and not sup.accepts_motion
     d = sup.step(inputs(0.2, cmd_t=0.2, link_up=True))
     assert d.state is GatewayState.SAFE_STOP and "link_lost" in d.reasons
+
+
+def test_safe_stop_off_bottom_does_not_lift() -> None:
+    sup = active()
+    sup.step(inputs(0.6, wob_filt_kg=0.5))
+    d = sup.step(inputs(0.6 + CFG.safe_stop.halt_s + 0.01, wob_filt_kg=0.5))
+    assert d.phase is SafeStopPhase.SPIN_DOWN and d.hoist is HoistAction.HOLD
