@@ -18,6 +18,7 @@ from gateway.codec import DecodedFrame
 from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.health import Health
+from gateway.measurement import build_measurement
 from gateway.payload import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
 from gateway.safety import (
     HOIST_FAULT_MASK,
@@ -342,22 +343,8 @@ class ControlCore:
         return (self.wob_filter.value or 0.0) > self.cfg.loadcell.on_bottom_kg
 
     def measurement(self, now_s: float) -> Measurement:
-        s = self.signals
-        load, hoist, td = s.get("LOADCELL", {}), s.get("HOIST_STATUS", {}), s.get("TOPDRIVE_STATUS", {})
-        io, pump = s.get("INTERLOCKS", {}), s.get("PUMP_STATUS", {})
-        hookload = load.get("hookload", 0.0)
-        meas = Measurement(
-            t=now_s, seq=self.meas_seq, wob_kg=hookload - self.tare_kg, hookload_kg=hookload,
-            block_pos_m=hoist.get("position", 0.0), hoist_vel_m_s=hoist.get("velocity", 0.0),
-            rpm=td.get("rpm", 0.0), torque_nm=td.get("torque", 0.0), flow_lpm=pump.get("flow", 0.0),
-            on_bottom=self.on_bottom, wob_filt_kg=self.wob_filter.value or 0.0, tare_kg=self.tare_kg,
-            state=str(self.decision.state), estop=bool(io.get("estop", 0)),
-            upper_limit=bool(io.get("upper_limit", 0)), lower_limit=bool(io.get("lower_limit", 0)),
-            target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & 0b10),
-            hoist_fault=int(hoist.get("fault", 0)), topdrive_fault=int(td.get("fault", 0)), speed=self.speed,
-            extra={"hoist_cmd_m_s": self.velocity_out_m_s, "rpm_cmd": self.rpm_out,
-                   "torque_filt_nm": self.torque_filter.value or 0.0, "pressure_bar": pump.get("pressure", 0.0)},
-        )
+        """The ``meas`` sample of this cycle (see :func:`gateway.measurement.build_measurement`)."""
+        meas = build_measurement(self, now_s)
         self.meas_seq += 1
         return meas
 
