@@ -281,13 +281,14 @@ class Gateway:
 
     def _publish_cycle(self, result: CycleResult) -> None:
         commands, meas = result
-        # meas first: its put costs ~30 us, while the two drive frames cost ~200 us over
-        # python-can-remote; the drives (20 ms cycle, 100 ms timeout) do not notice the 30 us.
+        # On a transition state/gateway goes first: a client that sees meas.state change can
+        # already have the reasons. Then meas: its put costs ~30 us, while the drive frames cost
+        # ~200 us over python-can-remote; the drives (20 ms cycle, 100 ms timeout) do not notice.
+        if self.core.decision.state is not self._published_state:
+            self.publish_state()
         if meas is not None:
             self._pub_meas.put(meas.to_payload())
         self._send(commands)
-        if self.core.decision.state is not self._published_state:
-            self.publish_state()
 
     def _send(self, commands: DriveCommands) -> None:
         for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive),
