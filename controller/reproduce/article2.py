@@ -119,6 +119,10 @@ def make_seeker(exp: Experiment, wob0_kg: float | None = None) -> WobSeeker:
     return WobSeeker.article2_lab(wob0, torque_limit_nm=exp.torque_limit_nm)
 
 
+#: Rig seconds allowed after the experiment's duration for pulling off and stopping rotation.
+FINISH_GRACE_S = 60.0
+
+
 def run(
     number: int, seed: int = 1, duration_s: float | None = None, settings: ProgramSettings | None = None
 ) -> Article2Run:
@@ -139,7 +143,14 @@ def run(
     t_prev = t0
     last_layer = ""
     reactive_before = False
-    for k in range(int(round(duration / cfg.dt_s))):
+    drill_steps = int(round(duration / cfg.dt_s))
+    # Past the experiment's duration the program is asked to finish (pull off, stop rotation),
+    # as the rig does on a stop request; FINISH_GRACE_S bounds that wind-down.
+    # A run shortened with ``duration_s`` is cut there (previews, tests).
+    grace_steps = int(round(FINISH_GRACE_S / cfg.dt_s)) if duration_s is None else 0
+    for k in range(drill_steps + grace_steps):
+        if k == drill_steps and program.phase not in (Phase.PULL_OFF, Phase.STOP_ROTATION):
+            program.request_stop()
         s = rig.step()
         meas = _measurement(s, k, rig.tare_kg)
         cmd = program.step(meas, s.t_s - t_prev)
