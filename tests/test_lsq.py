@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -118,6 +120,11 @@ def test_property_sliding_fit_equals_numpy(offset: float, scale: float, slope: f
     for row in zip(x, y, strict=True):
         moments.push(row)
     got = moments.slopes(1, (0,))
-    expected = naive_lstsq(x[-window:], y[-window:])
     assert got is not None
-    assert got[0] == pytest.approx(expected[0], rel=1e-7, abs=1e-9)
+    # Exact rational reference: numpy's uncentred lstsq itself loses ~1e-7 relative when the
+    # offset dwarfs the spread (e.g. x = -98600 +- 0.02), so it cannot judge those cases.
+    xs = [Fraction(v) for v in x[-window:]]
+    ys = [Fraction(v) for v in y[-window:]]
+    mx, my = sum(xs) / window, sum(ys) / window
+    exact = sum((a - mx) * (b - my) for a, b in zip(xs, ys, strict=True)) / sum((a - mx) ** 2 for a in xs)
+    assert got[0] == pytest.approx(float(exact), rel=1e-7, abs=1e-9)
