@@ -11,9 +11,10 @@ Behaviour a gateway can rely on (rig.dbc documents it):
 * HOIST_CMD / TOPDRIVE_CMD: ``enable`` 1 runs the drive, 0 stops it (hoist: velocity 0 at once;
   top drive: ramp to 0). A rising edge of ``reset`` clears that drive's latched faults and, once
   the e-stop is released, its ESTOP state.
-* No valid HOIST_CMD (TOPDRIVE_CMD) for more than ``COMMAND_TIMEOUT_S`` of rig time after the
+* No valid HOIST_CMD (TOPDRIVE_CMD) for ``COMMAND_TIMEOUT_S`` of rig time after the
   first one: the hoist holds (velocity 0) / the top drive ramps to 0, and fault bit
-  ``comm_timeout`` latches (state FAULT) until a reset. The watchdog re-arms with the next
+  ``comm_timeout`` latches, already in the status frames stamped 100 ms after the last command
+  (state FAULT) until a reset. The watchdog re-arms with the next
   valid frame.
 * Frames that fail the codec (unknown id, DLC, CRC, range, replayed counter) are counted by
   kind in :attr:`counters` and ignored. A lost link (python-can-remote server gone) is logged
@@ -199,9 +200,17 @@ class SimRigNode:
             rig.set_rpm(sig["rpm_setpoint"])
             rig.enable_topdrive(sig["enable"] >= 0.5)
 
+    def _silence_expires(self, t: float, last: float | None) -> bool:
+        """Whether the silence since ``last`` reaches COMMAND_TIMEOUT_S by the end of this step.
+
+        Tripping at the start of that step (not one step after it has passed) means the frames sent
+        at its end, stamped ``last + COMMAND_TIMEOUT_S``, already show the drive holding.
+        """
+        return last is not None and t + self.STEP_S - last >= self.COMMAND_TIMEOUT_S - 1e-9
+
     def _watchdogs(self, t: float) -> None:
         for name, last in self._last_cmd_t.items():
-            if last is None or t - last <= self.COMMAND_TIMEOUT_S + 1e-9:
+            if not self._silence_expires(t, last):
                 continue
             hoist = name == "HOIST_CMD"
             logger.warning("%s: no valid frame for %.0f ms rig time: %s", name, (t - last) * 1000,
@@ -304,7 +313,7 @@ class SimRigNode:
         for _ in range(int(self.MIN_SILENCE_WALL_S / 0.001) + 2):
             t = self.rig.t_s
             now = time.monotonic()
-            late = any(last is not None and t - last > self.COMMAND_TIMEOUT_S + 1e-9
+            late = any(self._silence_expires(t, last)
                        and now - self._last_cmd_wall[name] < self.MIN_SILENCE_WALL_S
                        for name, last in self._last_cmd_t.items())
             if not late or (stop is not None and stop.is_set()):

@@ -137,7 +137,9 @@ def test_command_timeout_holds_hoist_ramps_top_drive_and_latches_fault(node_and_
         if master.last("HOIST_STATUS")["fault"] != 0:
             steps_to_fault = i
             break
-    assert steps_to_fault is not None and 0.100 < steps_to_fault * node.STEP_S <= 0.140
+    # The last command was applied at the start of the last driven step; the frames of silent
+    # step i are stamped (i + 1) steps later. The hold must show in the frames stamped 100 ms on.
+    assert steps_to_fault is not None and (steps_to_fault + 1) * node.STEP_S == pytest.approx(0.100)
     hoist, top = master.last("HOIST_STATUS"), master.last("TOPDRIVE_STATUS")
     assert hoist["velocity"] == 0.0 and hoist["state"] == DriveState.FAULT
     assert int(hoist["fault"]) & HoistFault.COMM_TIMEOUT

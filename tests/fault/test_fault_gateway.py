@@ -19,10 +19,10 @@ from tests.fault.harness import CanTap, RigProcesses, TapFrame, report, wait_unt
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]
 
 COMM_TIMEOUT_BIT = 0b1
-#: Bound on "last command frame -> status frame showing comm_timeout", rig s: the drives trip at the
-#: first 20 ms step with *more* than 100 ms since the last valid frame (the step starting at
-#: +120 ms), and that step's status frames follow the RIG_CLOCK stamped at its end (+140 ms).
-DRIVE_TIMEOUT_S = SimRigNode.COMMAND_TIMEOUT_S + 2 * SimRigNode.STEP_S
+#: Bound on "last command frame -> status frame showing comm_timeout", rig s: the drive holds in
+#: the status frames stamped 100 ms after the step that applied its last command. One step of slack
+#: covers a last frame that crossed the transport late and was applied one step after its stamp.
+DRIVE_TIMEOUT_S = SimRigNode.COMMAND_TIMEOUT_S + SimRigNode.STEP_S
 #: Hoist velocity that counts as stopped, m/s (drilling lowers at ~1e-3 m/s; resolution 2e-6).
 HOIST_STOPPED_M_S = 1e-4
 
@@ -51,7 +51,7 @@ def check_drive_timeout(tap: CanTap, wall_cut_s: float, fault: str) -> float:
     reaction_s = max(h_trip.rig_t, td_trip.rig_t) - t_last
     assert reaction_s <= DRIVE_TIMEOUT_S + 1e-6, f"drives tripped {reaction_s * 1000:.0f} ms rig after the last frame"
     h_still = first(hoist, lambda f: f.rig_t >= h_trip.rig_t and abs(f.signals["velocity"]) < HOIST_STOPPED_M_S)  # type: ignore[index]
-    assert h_still.rig_t - t_last <= DRIVE_TIMEOUT_S + 2 * SimRigNode.STEP_S
+    assert h_still.rig_t - t_last <= DRIVE_TIMEOUT_S + SimRigNode.STEP_S
     rpm_at_trip = td_trip.signals["rpm"]  # type: ignore[index]
     later = [f.signals["rpm"] for f in topdrive if f.rig_t > td_trip.rig_t + 0.1]  # type: ignore[index]
     assert later and later[-1] < rpm_at_trip - 10.0, "the top drive is not ramping down"
