@@ -16,6 +16,11 @@ import zenoh
 #: Link lease used by rigbus unless a config file says otherwise, ms. Short, so a hung peer
 #: (SIGSTOP) is noticed in about a second instead of the default 10 s.
 DEFAULT_LEASE_MS = 1000
+#: Batches per transmit queue for the priorities rigbus publishes on (Zenoh's default is 2). With
+#: DROP congestion control, Zenoh drops a sample after 1 ms without a free batch, so a 5 ms
+#: scheduling stall at 400 meas/s (--speed 8) loses samples with 2; 16 absorb ~40 ms.
+TX_QUEUE_BATCHES = 16
+_TX_QUEUE_PRIORITIES = ("real_time", "interactive_high", "interactive_low", "data_high", "data")
 #: Listen endpoint used when none is given and no config file is loaded.
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 
@@ -63,6 +68,9 @@ def make_config(
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
     if lease_ms is not None or not config_file:
         conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms or DEFAULT_LEASE_MS)))
+    if not config_file:
+        for priority in _TX_QUEUE_PRIORITIES:
+            conf.insert_json5(f"transport/link/tx/queue/size/{priority}", str(TX_QUEUE_BATCHES))
     if timestamping:
         conf.insert_json5("timestamping/enabled", "true")
     return conf
