@@ -5,15 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from gateway.errors import PayloadError
+from gateway.errors import MeasurementError
 
 
 @dataclass(frozen=True)
 class Sample:
     """One measurement: ``wob`` kg, ``rpm`` rev/min, ``torque`` N*m, ``rop`` m/h (lab 3 cm/min = 1.8 m/h).
 
-    Non-finite values are rejected at construction with :class:`gateway.errors.PayloadError`, so a
-    seeker never integrates NaN into its windows.
+    Non-finite values are rejected at construction with :class:`gateway.errors.MeasurementError`
+    (a :class:`~gateway.errors.PayloadError`), so a seeker never integrates NaN into its windows.
     """
 
     wob: float
@@ -25,7 +25,7 @@ class Sample:
         for f in fields(self):
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise PayloadError(f'Expected sample field "{f.name}" to be a finite number, but got {value!r}.')
+                raise MeasurementError(f'Expected sample field "{f.name}" to be a finite number, but got {value!r}.')
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@
      |    +-- SignalRangeError            a decoded value outside the DBC [min|max]
      +-- PayloadError (ValueError)        a Zenoh payload that must not be acted on
      |    +-- CommandRejected             well-formed, but stale / out of order / out of range
+     |    +-- MeasurementError            a measurement sample that cannot be used (NaN/inf)
      +-- ConfigError (ValueError)         a bad rig or Zenoh configuration
      +-- LinkError (ConnectionError)      the CAN link is down
 """
@@ -50,6 +51,10 @@ class PayloadError(RigbusError, ValueError):
 
 class CommandRejected(PayloadError):  # noqa: N818 - a rejection, named for what happened
     """A well-formed command that must not be acted on (stale, out of order, out of range)."""
+
+
+class MeasurementError(PayloadError):
+    """A measurement (e.g. a seeker ``Sample``) with a non-finite or impossible value."""
 
 
 class ConfigError(RigbusError, ValueError):
