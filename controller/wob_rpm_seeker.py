@@ -40,6 +40,7 @@ from controller.lsq import SlidingMoments
 from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
+from controller.seeker_checks import DtMonitor, require_positive
 from gateway.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -82,10 +83,11 @@ class WobRpmSeekerConfig:
     reference: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f'Expected WobRpmSeeker "{name}" to be a finite value > 0, but got {value!r}.')
+        require_positive(
+            "WobRpmSeeker",
+            self,
+            ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"),
+        )
         if round(self.period_wob_s / self.dt_s) < 4:
             raise ConfigError(f"WOB period {self.period_wob_s} s is shorter than 4 samples of {self.dt_s} s")
 
@@ -98,11 +100,10 @@ class WobRpmSeekerConfig:
 class WobRpmSeeker:
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
 
-    #: Relative deviation of ``dt`` from the nominal ``dt_s`` above which a warning is logged (once).
-    DT_WARN_RTOL = 0.05
 
     def __init__(self, config: WobRpmSeekerConfig) -> None:
         self.config = config
+        self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
         self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
         self._sq_wob = SquareWave(config.amplitude_wob_kg, config.period_wob_s)
         self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s)
@@ -113,7 +114,6 @@ class WobRpmSeeker:
             only_increases=not config.reference,
             strict=config.reference,
         )
-        self._dt_warned = False
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
@@ -260,16 +260,7 @@ class WobRpmSeeker:
 
     # --- internals -----------------------------------------------------------------------------
     def _check_dt(self, dt: float) -> None:
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
-        if not self._dt_warned and abs(dt - self.config.dt_s) > self.DT_WARN_RTOL * self.config.dt_s:
-            self._dt_warned = True
-            logger.warning(
-                "seeker driven at dt=%.4g s but tuned for dt_s=%.4g s; window stays %d samples",
-                dt,
-                self.config.dt_s,
-                self._window.window,
-            )
+        self._dt_monitor.check(dt)
 
     def _reject(self, sample: Sample, where: str) -> None:
         self._rejected += 1

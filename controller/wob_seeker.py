@@ -30,6 +30,7 @@ from controller.excitation import SquareWave
 from controller.lsq import SlidingMoments
 from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
+from controller.seeker_checks import DtMonitor, require_positive
 from gateway.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -66,10 +67,7 @@ class WobSeekerConfig:
     limits: AprioriLimits = field(default_factory=AprioriLimits)
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "dt_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f'Expected WobSeeker "{name}" to be a finite value > 0, but got {value!r}.')
+        require_positive("WobSeeker", self, ("period_s", "dt_s"))
         if round(self.period_s / self.dt_s) < 4:
             raise ConfigError(f"excitation period {self.period_s} s is shorter than 4 samples of {self.dt_s} s")
 
@@ -81,14 +79,12 @@ class WobSeekerConfig:
 class WobSeeker:
     """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
 
-    #: Relative deviation of ``dt`` from ``dt_s`` above which a warning is logged (once).
-    DT_WARN_RTOL = 0.05
 
     def __init__(self, config: WobSeekerConfig) -> None:
         self.config = config
+        self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
         self._sq = SquareWave(config.amplitude_kg, config.period_s)
         self._gate = PredictiveGate(config.torque_limit_nm, config.amplitude_kg, config.safety_factor)
-        self._dt_warned = False
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
@@ -223,13 +219,4 @@ class WobSeeker:
         return Setpoint(wob=wob_sp, rpm=c.rpm, wob0=self.wob0, rpm0=c.rpm)
 
     def _check_dt(self, dt: float) -> None:
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
-        if not self._dt_warned and abs(dt - self.config.dt_s) > self.DT_WARN_RTOL * self.config.dt_s:
-            self._dt_warned = True
-            logger.warning(
-                "seeker driven at dt=%.4g s but tuned for dt_s=%.4g s; window stays %d samples",
-                dt,
-                self.config.dt_s,
-                self._window.window,
-            )
+        self._dt_monitor.check(dt)

@@ -1,0 +1,46 @@
+"""Checks both seekers share: positive config values and the time step they are driven at."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable
+
+from gateway.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+
+def require_positive(owner: str, config: object, names: Iterable[str]) -> None:
+    """Raise :class:`ConfigError` unless every field ``names`` of ``config`` is finite and > 0."""
+    for name in names:
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ConfigError(f'Expected {owner} "{name}" to be a finite value > 0, but got {value!r}.')
+
+
+class DtMonitor:
+    """Validates each step's ``dt`` and warns once when it is far from the tuned ``dt_s``.
+
+    The least-squares window is ``P/dt_s`` samples long whatever ``dt`` is, so a seeker driven at
+    another rate still works in seconds but looks at a shorter or longer time span: worth a warning.
+    """
+
+    #: Relative deviation of ``dt`` from ``dt_s`` above which a warning is logged (once).
+    DT_WARN_RTOL = 0.05
+
+    def __init__(self, nominal_dt_s: float, window_samples: int) -> None:
+        self.nominal_dt_s = nominal_dt_s
+        self.window_samples = window_samples
+        self.warned = False
+
+    def check(self, dt: float) -> None:
+        """Raise :class:`ConfigError` for a non-finite or non-positive ``dt``; warn once if off-nominal."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        if not self.warned and abs(dt - self.nominal_dt_s) > self.DT_WARN_RTOL * self.nominal_dt_s:
+            self.warned = True
+            logger.warning(
+                "seeker driven at dt=%.4g s but tuned for dt_s=%.4g s; window stays %d samples",
+                dt, self.nominal_dt_s, self.window_samples,
+            )
