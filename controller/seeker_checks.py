@@ -19,6 +19,18 @@ def require_positive(owner: str, config: object, names: Iterable[str]) -> None:
             raise ConfigError(f'Expected {owner} "{name}" to be a finite value > 0, but got {value!r}.')
 
 
+#: Fewest samples a least-squares window may hold (one excitation period must show both levels).
+MIN_WINDOW_SAMPLES = 4
+
+
+def window_samples(what: str, period_s: float, dt_s: float) -> int:
+    """Samples in one ``period_s`` at ``dt_s``; :class:`ConfigError` below :data:`MIN_WINDOW_SAMPLES`."""
+    n = int(round(period_s / dt_s))
+    if n < MIN_WINDOW_SAMPLES:
+        raise ConfigError(f"{what} {period_s} s is shorter than {MIN_WINDOW_SAMPLES} samples of {dt_s} s")
+    return n
+
+
 class DtMonitor:
     """Validates each step's ``dt`` and warns once when it is far from the tuned ``dt_s``.
 

@@ -40,7 +40,7 @@ from controller.lsq import SlidingMoments
 from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
-from controller.seeker_checks import DtMonitor, require_positive
+from controller.seeker_checks import DtMonitor, require_positive, window_samples
 from gateway.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -88,18 +88,16 @@ class WobRpmSeekerConfig:
             self,
             ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"),
         )
-        if round(self.period_wob_s / self.dt_s) < 4:
-            raise ConfigError(f"WOB period {self.period_wob_s} s is shorter than 4 samples of {self.dt_s} s")
+        window_samples("WOB period", self.period_wob_s, self.dt_s)
 
     @property
     def window_samples(self) -> int:
         """Least-squares window length: one WOB period, ``P_wob/dt`` samples."""
-        return int(round(self.period_wob_s / self.dt_s))
+        return window_samples("WOB period", self.period_wob_s, self.dt_s)
 
 
 class WobRpmSeeker:
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
-
 
     def __init__(self, config: WobRpmSeekerConfig) -> None:
         self.config = config

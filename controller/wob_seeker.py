@@ -30,7 +30,7 @@ from controller.excitation import SquareWave
 from controller.lsq import SlidingMoments
 from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
-from controller.seeker_checks import DtMonitor, require_positive
+from controller.seeker_checks import DtMonitor, require_positive, window_samples
 from gateway.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -68,17 +68,16 @@ class WobSeekerConfig:
 
     def __post_init__(self) -> None:
         require_positive("WobSeeker", self, ("period_s", "dt_s"))
-        if round(self.period_s / self.dt_s) < 4:
-            raise ConfigError(f"excitation period {self.period_s} s is shorter than 4 samples of {self.dt_s} s")
+        window_samples("excitation period", self.period_s, self.dt_s)
 
     @property
     def window_samples(self) -> int:
-        return int(round(self.period_s / self.dt_s))
+        """Least-squares window length: one excitation period, ``P/dt`` samples."""
+        return window_samples("excitation period", self.period_s, self.dt_s)
 
 
 class WobSeeker:
     """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
-
 
     def __init__(self, config: WobSeekerConfig) -> None:
         self.config = config
