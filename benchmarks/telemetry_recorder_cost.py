@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from gateway.payload import ENCODING, Measurement, get_seq, pack, telemetry
+from gateway.contract.payloads import ENCODING, Measurement, get_seq, pack, telemetry
 from gateway.telemetry.export import export_csv
 from gateway.telemetry.plot import plot_recording
 from gateway.telemetry.reader import read_recording
@@ -84,8 +84,8 @@ def time_tracker(records: list[Record]) -> float:
 def zenoh_end_to_end(count: int, path: Path) -> tuple[float, int, int]:
     import zenoh
 
+    from gateway.contract.cli_options import make_config
     from gateway.telemetry.recorder import Recorder
-    from gateway.zenoh_args import make_config
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

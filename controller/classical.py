@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from controller.estimators import LowPassFilter
 from controller.excitation import SineWave
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 
 @dataclass(frozen=True)

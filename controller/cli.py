@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from controller.reproduce.cli import add_reproduce_parser
 from controller.run_cli import add_run_parser
-from gateway.errors import RigbusError
+from gateway.contract.errors import RigbusError
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,6 +1,6 @@
 """The controller's thin Zenoh loop: meas in, program step, ``cmd/*`` out, ``state/controller``.
 
-One Zenoh session (options from :mod:`gateway.zenoh_args`). Callbacks only enqueue events; the
+One Zenoh session (options from :mod:`gateway.contract.cli_options`). Callbacks only enqueue events; the
 loop thread drains the queue, steps the pure :class:`~controller.program.DrillingProgram` on
 every measurement with the rig-time ``dt_s`` from ``meas.t`` (so it works at any ``--speed``)
 and publishes one ``cmd/hoist`` + ``cmd/topdrive`` per batch of measurements, stamped with the
@@ -30,9 +30,9 @@ import zenoh
 
 from controller.program import Commands, DrillingProgram, Phase, ProgramStatus
 from controller.state_contract import gateway_health, status_payload
-from gateway.errors import PayloadError
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, HoistCommand, Measurement, TopdriveCommand, pack, telemetry
+from gateway.contract.errors import PayloadError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, HoistCommand, Measurement, TopdriveCommand, pack, telemetry
 
 logger = logging.getLogger(__name__)
 

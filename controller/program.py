@@ -41,7 +41,7 @@ from controller.program_types import (
     SeekerFactory,
 )
 from controller.sample import Sample, Setpoint
-from gateway.payload import HoistMode, Measurement
+from gateway.contract.payloads import HoistMode, Measurement
 
 __all__ = [
     "DRILLING_PHASES", "SILENT", "SILENT_PHASES", "Commands", "DrillingProgram", "Phase", "ProgramConfig",

@@ -12,7 +12,7 @@ from enum import Enum
 from typing import Protocol
 
 from controller.sample import Sample, SeekerState, Setpoint
-from gateway.payload import HoistMode
+from gateway.contract.payloads import HoistMode
 
 
 class Phase(Enum):

@@ -25,9 +25,9 @@ from controller.runconfig import (
     build_program,
     load_config,
 )
-from gateway.errors import ConfigError
-from gateway.keys import RigKeys
-from gateway.zenoh_args import add_zenoh_arguments, make_config
+from gateway.contract.cli_options import add_zenoh_arguments, make_config
+from gateway.contract.errors import ConfigError
+from gateway.contract.keys import RigKeys
 
 logger = logging.getLogger(__name__)
 

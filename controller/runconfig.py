@@ -1,7 +1,7 @@
 """Controller run configuration (TOML): seeker kind and thesis preset, overrides, program, Zenoh.
 
 Tables mirror the dataclasses below; unknown tables or keys and wrong types raise
-:class:`~gateway.errors.ConfigError` naming the key, so a typo never falls back to a default.
+:class:`~gateway.contract.errors.ConfigError` naming the key, so a typo never falls back to a default.
 ``deploy/rig/controller.toml`` documents every key. Example::
 
     rig_id = "sim0"
@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from controller.program import DrillingProgram, ProgramConfig, Seeker, SeekerFactory
-from gateway.errors import ConfigError
-from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.contract.errors import ConfigError
+from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
 
 
 class SeekerKind(Enum):

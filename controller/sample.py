@@ -5,15 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from gateway.errors import MeasurementError
+from gateway.contract.errors import MeasurementError
 
 
 @dataclass(frozen=True)
 class Sample:
     """One measurement: ``wob`` kg, ``rpm`` rev/min, ``torque`` N*m, ``rop`` m/h (lab 3 cm/min = 1.8 m/h).
 
-    Non-finite values are rejected at construction with :class:`gateway.errors.MeasurementError`
-    (a :class:`~gateway.errors.PayloadError`), so a seeker never integrates NaN into its windows.
+    Non-finite values are rejected at construction with :class:`gateway.contract.errors.MeasurementError`
+    (a :class:`~gateway.contract.errors.PayloadError`), so a seeker never integrates NaN into its windows.
     """
 
     wob: float

@@ -6,7 +6,7 @@ import logging
 import math
 from collections.abc import Iterable
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

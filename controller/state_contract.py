@@ -23,7 +23,7 @@ def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:
 
 
 def _finite(x: float) -> float | None:
-    """NaN/inf -> None: readers reject non-finite floats (gateway.payload)."""
+    """NaN/inf -> None: readers reject non-finite floats (gateway.contract.payloads)."""
     return x if math.isfinite(x) else None
 
 

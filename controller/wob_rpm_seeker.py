@@ -41,7 +41,7 @@ from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
 from controller.seeker_checks import DtMonitor, require_positive, window_samples
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

@@ -31,7 +31,7 @@ from controller.lsq import SlidingMoments
 from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.seeker_checks import DtMonitor, require_positive, window_samples
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

@@ -42,10 +42,10 @@ from gateway.bench_actors import (
     zenoh_ready,
 )
 from gateway.bench_sink import STAMP_ID
-from gateway.codec import RigCodec
-from gateway.keys import RigKeys
-from gateway.payload import Measurement
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
+from gateway.contract.codec import RigCodec
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import Measurement
 
 #: Samples dropped at the start of every latency measurement (discovery, first-use costs).
 WARMUP = 20

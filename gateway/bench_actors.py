@@ -20,9 +20,9 @@ import numpy as np
 import zenoh
 
 from gateway.bench_sink import READY_ID, STOP_ID
-from gateway.codec import RigCodec, TxCounter
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, HoistCommand, HoistMode, Measurement
+from gateway.contract.codec import RigCodec, TxCounter
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, HoistCommand, HoistMode, Measurement
 
 #: Frames of one simulated rig step, the last one triggers the gateway's cycle.
 STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")

@@ -26,11 +26,11 @@ from typing import Any
 import can
 import zenoh
 
-from gateway.codec import RigCodec
-from gateway.errors import FrameError, PayloadError
-from gateway.keys import RigKeys
-from gateway.payload import Measurement
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
+from gateway.contract.codec import RigCodec
+from gateway.contract.errors import FrameError, PayloadError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import Measurement
 
 READY_ID, STAMP_ID, STOP_ID = 0x7F1, 0x7F0, 0x7F2
 #: Values of the background traffic (hold commands, idle rig steps): not measured samples.

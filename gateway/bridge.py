@@ -22,18 +22,18 @@ import can
 import zenoh
 
 from gateway.canlink import BusFactory, CanLink
-from gateway.codec import RigCodec, TxCounter
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
+from gateway.contract.codec import RigCodec, TxCounter
+from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, pack
+from gateway.contract.rxcounter import ResyncingCounterTracker
 from gateway.control import ControlCore, CycleResult, DriveCommands
-from gateway.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.health import Health
-from gateway.keys import RigKeys
 from gateway.latch import EstopLatchFile
-from gateway.payload import ENCODING, pack
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
-from gateway.rxcounter import ResyncingCounterTracker
 from gateway.safety import GatewayState
 
 logger = logging.getLogger(__name__)

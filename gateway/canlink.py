@@ -22,7 +22,7 @@ import can
 from can_remote.websocket import WebsocketClosed
 
 from gateway.config import LinkConfig
-from gateway.errors import LinkError
+from gateway.contract.errors import LinkError
 
 logger = logging.getLogger(__name__)
 

@@ -2,7 +2,7 @@
 
 ``run`` bridges one rig's CAN bus (python-can's own bus options: ``-i/--interface``,
 ``-c/--channel``, ``-b/--bitrate``, ``--bus-kwargs``...) to Zenoh (``--listen``, ``--connect``,
-``--mode``, ``--zenoh-config``, see :mod:`gateway.zenoh_args`) with the limits, gains and
+``--mode``, ``--zenoh-config``, see :mod:`gateway.contract.cli_options`) with the limits, gains and
 timeouts of ``--config FILE.toml``. ``bench`` measures the gateway's added latency (see
 :mod:`gateway.bench`).
 """
@@ -24,10 +24,10 @@ import zenoh
 from can.cli import add_bus_arguments, create_bus_from_namespace
 
 from gateway.config import GatewayConfig, load_config
-from gateway.errors import ConfigError, LinkError, RigbusError
-from gateway.keys import validate_rig_id
+from gateway.contract.cli_options import add_zenoh_arguments, config_from_namespace
+from gateway.contract.errors import ConfigError, LinkError, RigbusError
+from gateway.contract.keys import validate_rig_id
 from gateway.latch import default_latch_path
-from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
 
 logger = logging.getLogger(__name__)
 

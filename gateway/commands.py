@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from gateway.config import Limits, Timeouts
-from gateway.errors import PayloadError
-from gateway.payload import EstopCommand, HoistCommand, HoistMode, ResetCommand, TopdriveCommand
+from gateway.contract.errors import PayloadError
+from gateway.contract.payloads import EstopCommand, HoistCommand, HoistMode, ResetCommand, TopdriveCommand
 
 Command = HoistCommand | TopdriveCommand | EstopCommand | ResetCommand
 

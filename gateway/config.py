@@ -3,7 +3,7 @@
 Every value is a plain ``@dataclass`` field with its unit in the name. :func:`load_config`
 reads a TOML file whose tables mirror the dataclasses (``[limits]``, ``[autodriller]``,
 ``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``); unknown tables or keys, wrong types
-and impossible values raise :class:`~gateway.errors.ConfigError` so a typo never silently falls
+and impossible values raise :class:`~gateway.contract.errors.ConfigError` so a typo never silently falls
 back to a default. ``deploy/rig/gateway.toml`` documents every key.
 """
 
@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from gateway.errors import ConfigError
-from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.contract.errors import ConfigError
+from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
 
 
 @dataclass(frozen=True)

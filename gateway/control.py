@@ -14,12 +14,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from gateway.autodriller import Autodriller, LowPass
-from gateway.codec import DecodedFrame
 from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
+from gateway.contract.codec import DecodedFrame
+from gateway.contract.payloads import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
 from gateway.health import Health
 from gateway.measurement import build_measurement
-from gateway.payload import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
 from gateway.safety import (
     HOIST_FAULT_MASK,
     TOPDRIVE_FAULT_MASK,

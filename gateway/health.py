@@ -10,7 +10,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from gateway.errors import CounterError, CrcError, FrameError, FrameLengthError, SignalRangeError, UnknownFrameError
+from gateway.contract.errors import (
+    CounterError,
+    CrcError,
+    FrameError,
+    FrameLengthError,
+    SignalRangeError,
+    UnknownFrameError,
+)
 
 #: Bad-frame counter name per codec error (most specific first).
 _FRAME_ERROR_NAMES: tuple[tuple[type[FrameError], str], ...] = (

@@ -15,7 +15,7 @@ import os
 import time
 from pathlib import Path
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

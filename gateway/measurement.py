@@ -1,6 +1,6 @@
 """The ``meas`` map of one cycle, from the latest decoded frames and the control core's state.
 
-Field names and units are the Zenoh contract (:class:`gateway.payload.Measurement`,
+Field names and units are the Zenoh contract (:class:`gateway.contract.payloads.Measurement`,
 ``docs/gateway.md``); no I/O here.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from gateway.payload import Measurement
+from gateway.contract.payloads import Measurement
 
 if TYPE_CHECKING:
     from gateway.control import ControlCore

@@ -13,8 +13,8 @@ import can
 import zenoh
 
 from gateway import __version__
+from gateway.contract.keys import CONTRACT_VERSION
 from gateway.control import WATCHED_FRAMES
-from gateway.keys import CONTRACT_VERSION
 from gateway.safety import GatewayState
 
 if TYPE_CHECKING:

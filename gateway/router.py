@@ -25,8 +25,8 @@ from types import FrameType
 
 import zenoh
 
-from gateway.errors import ConfigError
-from gateway.zenoh_args import add_zenoh_arguments, make_config
+from gateway.contract.cli_options import add_zenoh_arguments, make_config
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

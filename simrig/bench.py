@@ -27,8 +27,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from gateway.errors import ConfigError
-from gateway.keys import RigKeys, validate_rig_id
+from gateway.contract.errors import ConfigError
+from gateway.contract.keys import RigKeys, validate_rig_id
 from simrig.bench_procs import ProcessSet
 from simrig.bench_summary import format_summary, summarize, write_summary
 from simrig.labconfig import LabRigConfig

@@ -22,10 +22,10 @@ from typing import Any, TextIO
 
 import zenoh
 
-from gateway.errors import ConfigError, PayloadError
-from gateway.keys import RigKeys
-from gateway.payload import telemetry
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
+from gateway.contract.errors import ConfigError, PayloadError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import telemetry
 
 logger = logging.getLogger(__name__)
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
 from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 

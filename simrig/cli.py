@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import can
 from can.cli import add_bus_arguments, create_bus_from_namespace
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.bench import add_bench_parser
 from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
 from simrig.demo import drill_off, format_table
@@ -59,7 +59,7 @@ def _add_rig_arguments(parser: argparse.ArgumentParser) -> None:
 def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = subparsers.add_parser(
         "run", help="run the simulated rig as a CAN node",
-        description="Run the simulated Drillbotics lab rig as a CAN node speaking gateway/rig.dbc: "
+        description="Run the simulated Drillbotics lab rig as a CAN node speaking gateway/contract/rig.dbc: "
                     "50 Hz rig steps, measurement frames at their DBC cycle times, RIG_CLOCK every step.")
     _add_common(parser, suppress=True)
     add_bus_arguments(parser)

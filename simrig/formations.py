@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.bitrock import CONCRETE_A, CONCRETE_B, LabBitRock
 
 #: Height of the cast concrete blocks, m.

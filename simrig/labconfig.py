@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.drive import DriveState, HoistFault, PumpState, TopdriveFault
 from simrig.formations import FormationStack, concrete_a
 from simrig.founder import THRESHOLD_CM_MIN, C, D

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import can
 
-from gateway.codec import CounterTracker, DecodedFrame, RigCodec, TxCounter
-from gateway.errors import ConfigError, FrameError, LinkError
+from gateway.contract.codec import CounterTracker, DecodedFrame, RigCodec, TxCounter
+from gateway.contract.errors import ConfigError, FrameError, LinkError
 from simrig.plant import LabRig
 
 try:  # python-can-remote raises its own exceptions when the websocket dies

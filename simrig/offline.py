@@ -23,7 +23,7 @@ from enum import Enum
 
 import numpy as np
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.bitrock import M_S_TO_CM_MIN
 from simrig.plant import LabRig, LabRigConfig, LabRigState
 

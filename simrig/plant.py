@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.drive import (
     HOIST_FAULT_BY_VALUE,
     TOPDRIVE_FAULT_BY_VALUE,

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import pytest
 import zenoh
 
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
 
 
 def free_port() -> int:

@@ -20,8 +20,9 @@ import zenoh
 
 from gateway.bridge import Gateway
 from gateway.config import GatewayConfig
-from gateway.keys import RigKeys
-from gateway.payload import (
+from gateway.contract.cli_options import make_config
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import (
     ENCODING,
     EstopCommand,
     HoistCommand,
@@ -31,7 +32,6 @@ from gateway.payload import (
     TopdriveCommand,
     telemetry,
 )
-from gateway.zenoh_args import make_config
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 

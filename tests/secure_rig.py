@@ -18,8 +18,8 @@ from types import ModuleType
 import pytest
 import zenoh
 
-from gateway.keys import RigKeys
-from gateway.payload import HoistCommand, HoistMode, Measurement, pack, telemetry
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import HoistCommand, HoistMode, Measurement, pack, telemetry
 
 REPO = Path(__file__).resolve().parents[1]
 CERT_SCRIPT = REPO / "deploy" / "tls" / "make-rig-certs.sh"

@@ -8,8 +8,8 @@ from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.codec import CounterTracker, RigCodec, TxCounter, crc8_sae_j1850
-from gateway.errors import (
+from gateway.contract.codec import CounterTracker, RigCodec, TxCounter, crc8_sae_j1850
+from gateway.contract.errors import (
     CounterError,
     CrcError,
     FrameError,

@@ -23,7 +23,7 @@ from controller.program import Phase, ProgramStatus
 from controller.runconfig import ControllerConfig, build_program
 from controller.state_contract import gateway_health, status_payload
 from gateway.config import GatewayConfig, Timeouts
-from gateway.payload import ENCODING, telemetry
+from gateway.contract.payloads import ENCODING, telemetry
 
 
 class LoopRig:

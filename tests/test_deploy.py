@@ -433,9 +433,9 @@ def test_unit_command_lines_match_the_clis(name: str) -> None:
 
 
 def test_every_contract_key_has_a_writer_in_the_acl(secrets: Path, tmp_path: Path) -> None:
-    """A key added to gateway/keys.py without a rule in the router template would be silently
+    """A key added to gateway/contract/keys.py without a rule in the router template would be silently
     dropped on a secure rig: each concrete key must be writable (put, served or a token) by someone."""
-    from gateway.keys import RigKeys
+    from gateway.contract.keys import RigKeys
 
     acl = _acl(_rendered(secrets, tmp_path)["router"])
     keys = RigKeys("rigT")

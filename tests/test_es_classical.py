@@ -7,7 +7,7 @@ from collections.abc import Callable
 import pytest
 
 from controller.classical import ClassicalEs, ClassicalEsConfig
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 
 def _run(es: ClassicalEs, j_of_u: Callable[[float], float], steps: int, dt: float) -> float:

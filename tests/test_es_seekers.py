@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from controller.es import AprioriLimits, ReactiveReset, Sample, WobRpmSeeker, WobSeeker
-from gateway.errors import ConfigError, PayloadError
+from gateway.contract.errors import ConfigError, PayloadError
 
 sys.path.insert(0, str(Path(__file__).parent))
 import reference_article3 as ref  # noqa: E402

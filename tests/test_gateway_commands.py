@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from gateway.commands import CommandGate, CommandKind, RejectReason
 from gateway.config import Limits, Timeouts
-from gateway.payload import EstopCommand, HoistCommand, HoistMode, ResetCommand, TopdriveCommand, pack
+from gateway.contract.payloads import EstopCommand, HoistCommand, HoistMode, ResetCommand, TopdriveCommand, pack
 
 LIMITS = Limits()
 TIMEOUTS = Timeouts()

@@ -10,7 +10,7 @@ import pytest
 
 from gateway.cli import build_parser, gateway_config, main
 from gateway.config import GatewayConfig, config_from_dict, load_config
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "deploy" / "rig" / "gateway.toml"
 

@@ -6,11 +6,11 @@ import msgpack
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.codec import RigCodec
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
+from gateway.contract.codec import RigCodec
+from gateway.contract.payloads import HoistCommand, HoistMode
 from gateway.control import ControlCore
-from gateway.payload import HoistCommand, HoistMode
 
 CODEC = RigCodec()
 

@@ -27,8 +27,9 @@ import pytest
 import zenoh
 from gateway_rig import free_port
 
-from gateway.keys import RigKeys
-from gateway.payload import (
+from gateway.contract.cli_options import make_config
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import (
     ENCODING,
     EstopCommand,
     HoistCommand,
@@ -39,7 +40,6 @@ from gateway.payload import (
     pack,
     telemetry,
 )
-from gateway.zenoh_args import make_config
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
 

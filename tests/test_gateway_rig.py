@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from gateway_rig import RigHarness
 
-from gateway.codec import RigCodec
 from gateway.config import GatewayConfig
-from gateway.payload import HoistMode, pack
+from gateway.contract.codec import RigCodec
+from gateway.contract.payloads import HoistMode, pack
 from simrig.drive import DriveState
 
 STEP_S = 0.02

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from gateway.codec import RigCodec
-from gateway.errors import CounterError
-from gateway.rxcounter import ResyncingCounterTracker
+from gateway.contract.codec import RigCodec
+from gateway.contract.errors import CounterError
+from gateway.contract.rxcounter import ResyncingCounterTracker
 
 CODEC = RigCodec()
 

@@ -13,11 +13,11 @@ import zenoh
 from gateway_rig import free_port
 
 from gateway.bridge import Gateway
-from gateway.codec import RigCodec, TxCounter
 from gateway.config import GatewayConfig
-from gateway.keys import RigKeys
-from gateway.payload import Measurement, telemetry
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
+from gateway.contract.codec import RigCodec, TxCounter
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import Measurement, telemetry
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
 

@@ -15,7 +15,7 @@ from controller.program import SILENT, Commands, DrillingProgram, Phase, Program
 from controller.runconfig import ControllerConfig, SeekerSettings, build_program
 from gateway.autodriller import Autodriller, LowPass
 from gateway.config import GatewayConfig
-from gateway.payload import HoistMode, Measurement
+from gateway.contract.payloads import HoistMode, Measurement
 from simrig.labconfig import LabRigConfig
 from simrig.plant import LabRig
 

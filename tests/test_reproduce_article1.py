@@ -10,7 +10,7 @@ import pytest
 from controller.cli import main
 from controller.reproduce import article1
 from controller.reproduce.trace import Trace, mean_between, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 
 @pytest.fixture(scope="module")

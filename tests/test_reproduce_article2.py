@@ -10,7 +10,7 @@ import pytest
 from controller.cli import main
 from controller.reproduce import article2
 from controller.reproduce.trace import Trace, mean_between, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.bitrock import CONCRETE_A
 from simrig.offline import LabAutodriller, LabAutodrillerConfig, OfflineLabConfig, OfflineLabRig
 from simrig.plant import LabRigConfig

@@ -15,7 +15,7 @@ import pytest
 from controller.cli import main
 from controller.reproduce import article3
 from controller.reproduce.trace import Trace, mean_between, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 G = 9.81
 R_MM = 12.25 * 25.4 / 2

@@ -18,7 +18,7 @@ from controller.runconfig import (
 )
 from controller.wob_rpm_seeker import WobRpmSeeker
 from controller.wob_seeker import WobSeeker
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "deploy" / "rig" / "controller.toml"
 

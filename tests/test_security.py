@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from gateway.keys import RigKeys
-from gateway.payload import HoistCommand, HoistMode, Measurement, pack, telemetry
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import HoistCommand, HoistMode, Measurement, pack, telemetry
 from tests.conftest import free_port
 from tests.secure_rig import (
     BLOCK,

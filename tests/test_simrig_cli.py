@@ -9,7 +9,7 @@ from pathlib import Path
 import can
 import pytest
 
-from gateway.codec import RigCodec
+from gateway.contract.codec import RigCodec
 from simrig.cli import build_parser, main, make_rig
 
 

@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.codec import DecodedFrame, RigCodec, TxCounter, crc8_sae_j1850
-from gateway.errors import ConfigError
+from gateway.contract.codec import DecodedFrame, RigCodec, TxCounter, crc8_sae_j1850
+from gateway.contract.errors import ConfigError
 from simrig.drive import DriveState, HoistFault, TopdriveFault
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.bitrock import CM_MIN_TO_M_S, CONCRETE_A, CONCRETE_B, M_S_TO_CM_MIN
 from simrig.demo import WobHold, drill_off
 from simrig.drive import DriveState, HoistFault, TopdriveFault

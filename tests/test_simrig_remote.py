@@ -32,8 +32,8 @@ import numpy as np
 import pytest
 from crccheck.crc import Crc8SaeJ1850
 
-from gateway.codec import default_dbc_path
-from gateway.errors import ConfigError
+from gateway.contract.codec import default_dbc_path
+from gateway.contract.errors import ConfigError
 from simrig.bitrock import CM_MIN_TO_M_S, M_S_TO_CM_MIN
 from simrig.canserver import parse_host_port, start_can_server
 from simrig.drive import DriveState, HoistFault, TopdriveFault

@@ -7,7 +7,7 @@ from pathlib import Path
 import can
 import pytest
 
-from gateway.codec import RigCodec, TxCounter
+from gateway.contract.codec import RigCodec, TxCounter
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gateway.payload import Measurement
+from gateway.contract.payloads import Measurement
 from simrig.bench import gateway_config_text
 from simrig.labconfig import LabRigConfig
 from tests.fault.harness import CONTROLLER_TOML, RigOptions, RigProcesses, wait_until

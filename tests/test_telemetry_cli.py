@@ -17,8 +17,8 @@ import msgpack
 import pytest
 import zenoh
 
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, Measurement, pack
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, Measurement, pack
 from gateway.telemetry.cli import main
 from gateway.telemetry.reader import read_recording, scan_recording
 from gateway.telemetry.recording import RecordingHeader, RecordKind

@@ -6,7 +6,7 @@ import csv
 from pathlib import Path
 from typing import Any
 
-from gateway.payload import Measurement, pack
+from gateway.contract.payloads import Measurement, pack
 from gateway.telemetry.export import MEAS_COLUMNS, export_csv
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
 from gateway.telemetry.tables import AsOfTrack, flatten_controller

@@ -9,8 +9,8 @@ from collections.abc import Callable
 import pytest
 import zenoh
 
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, Measurement, pack
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, Measurement, pack
 from gateway.telemetry.cli import main
 from gateway.telemetry.monitor import CLEAR, STALE_S, MonitorView
 

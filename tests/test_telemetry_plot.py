@@ -8,7 +8,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from gateway.payload import Measurement, pack
+from gateway.contract.payloads import Measurement, pack
 from gateway.telemetry.plot import DPI, FIGSIZE_IN, block_rop_m_h, load_series, plot_recording
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
 from gateway.telemetry.writer import RecordingWriter

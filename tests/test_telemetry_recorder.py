@@ -14,12 +14,12 @@ import pytest
 import zenoh
 import zenoh.ext
 
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, Measurement, pack
+from gateway.contract.cli_options import make_config
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, Measurement, pack
 from gateway.telemetry.reader import read_recording, scan_recording
 from gateway.telemetry.recorder import Recorder, RecorderConfig
 from gateway.telemetry.recording import RecordKind
-from gateway.zenoh_args import make_config
 
 KEYS = RigKeys("sim0")
 WAIT_S = 10.0

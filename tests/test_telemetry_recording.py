@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gateway.payload import Measurement
+from gateway.contract.payloads import Measurement
 from gateway.telemetry import reader as reader_module
 from gateway.telemetry.reader import RecordingReader, read_recording, recover, scan_recording
 from gateway.telemetry.recording import (

@@ -25,7 +25,7 @@ import numpy as np
 from controller.es import Sample, WobSeeker
 from controller.estimators import MovingAverage, RopKalmanFilter
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.fullscale import (
     ARTICLE1_LAW,
     ARTICLE1_NOISE,

@@ -30,8 +30,8 @@ from controller.estimators import MovingAverage
 from controller.program import Commands, DrillingProgram, Phase, ProgramConfig
 from controller.reproduce.lab_blocks import EXP4_CONCRETE_B, lab_j_optimum_kg, stack
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
-from gateway.errors import ConfigError
-from gateway.payload import HoistMode, Measurement
+from gateway.contract.errors import ConfigError
+from gateway.contract.payloads import HoistMode, Measurement
 from simrig.offline import LabSample, OfflineLabConfig, OfflineLabRig
 from simrig.plant import LabRigConfig
 

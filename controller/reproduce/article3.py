@@ -21,7 +21,7 @@ import numpy as np
 
 from controller.es import Sample, WobRpmSeeker
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.extended import (
     FORMATION_A,
     FORMATION_B,

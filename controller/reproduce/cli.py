@@ -37,7 +37,7 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
 
 def run_reproduce(args: argparse.Namespace) -> int:
     """Dispatch to the article module; returns the exit code."""
-    from gateway.errors import ConfigError
+    from gateway.contract.errors import ConfigError
 
     if args.article == "article3":
         from controller.reproduce import article3

@@ -23,7 +23,7 @@ import numpy as np
 from controller.es import Sample, WobSeeker
 from controller.estimators import LowPassFilter, MovingAverage, RopKalmanFilter, bit_position_m
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 from simrig.fullscale import ARTICLE2_LAW, ARTICLE2_NOISE, FullScaleConfig, FullScaleRig
 
 COLUMNS = (

@@ -32,7 +32,7 @@ outdir=$2
 shift 2
 extra_sans=("$@")
 
-# Same rule as gateway/keys.py validate_rig_id: one safe key chunk.
+# Same rule as gateway/contract/keys.py validate_rig_id: one safe key chunk.
 if [[ ! $rig_id =~ ^[A-Za-z0-9_-]{1,64}$ ]]; then
     echo "error: rig id '$rig_id' must be 1-64 characters of [A-Za-z0-9_-]" >&2
     exit 2

@@ -34,7 +34,7 @@ TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 CLIENT_IDENTITIES = ("gateway", "controller", "telemetry")
 #: Password written into configs rendered without secrets (the shipped examples).
 PLACEHOLDER_PASSWORD = "CHANGE-ME-run-make-rig-certs"
-# Same rule as gateway.keys.validate_rig_id (this script must not import the package).
+# Same rule as gateway.contract.keys.validate_rig_id (this script must not import the package).
 _RIG_ID_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 _ENDPOINT_RE = re.compile(r"^tls/[A-Za-z0-9.\-_\[\]:]+:\d{1,5}$")
 

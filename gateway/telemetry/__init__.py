@@ -1,7 +1,7 @@
 """Telemetry tools: record a rig's Zenoh key space to a crash-safe file, export, plot, monitor.
 
-Uses only the contract modules (:mod:`gateway.keys`, :mod:`gateway.payload`,
-:mod:`gateway.zenoh_args`), never the gateway bridge. Public API::
+Uses only the contract modules (:mod:`gateway.contract.keys`, :mod:`gateway.contract.payloads`,
+:mod:`gateway.contract.cli_options`), never the gateway bridge. Public API::
 
     Recorder(session, rig_id, path, config=None)   start()/stop(), context manager, .stats
     read_recording(path) -> Iterator[Record]        scan_recording(path), recover(path)

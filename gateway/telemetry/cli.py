@@ -16,9 +16,9 @@ from types import FrameType
 
 import zenoh
 
-from gateway.errors import ConfigError, RigbusError
-from gateway.keys import DEFAULT_RIG_ID, validate_rig_id
-from gateway.zenoh_args import add_zenoh_arguments, config_from_namespace
+from gateway.contract.cli_options import add_zenoh_arguments, config_from_namespace
+from gateway.contract.errors import ConfigError, RigbusError
+from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
 
 logger = logging.getLogger(__name__)
 

@@ -31,7 +31,7 @@ from gateway.telemetry.tables import (
 
 logger = logging.getLogger(__name__)
 
-#: Standard measurement columns, in CSV order (fields of :class:`gateway.payload.Measurement`).
+#: Standard measurement columns, in CSV order (fields of :class:`gateway.contract.payloads.Measurement`).
 MEAS_COLUMNS = (
     "t", "seq", "wob_kg", "wob_filt_kg", "hookload_kg", "tare_kg", "block_pos_m", "hoist_vel_m_s", "rpm",
     "torque_nm", "flow_lpm", "on_bottom", "state", "estop", "stall", "upper_limit", "lower_limit",

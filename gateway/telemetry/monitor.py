@@ -18,9 +18,9 @@ from typing import Any, TextIO
 
 import zenoh
 
-from gateway.errors import ConfigError, PayloadError
-from gateway.keys import RigKeys, parse_key
-from gateway.payload import get_seq, telemetry
+from gateway.contract.errors import ConfigError, PayloadError
+from gateway.contract.keys import RigKeys, parse_key
+from gateway.contract.payloads import get_seq, telemetry
 from gateway.telemetry.recorder import sample_source
 from gateway.telemetry.sequence import SequenceTracker
 

@@ -21,9 +21,9 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
-from gateway.errors import PayloadError
-from gateway.keys import RigKeys
-from gateway.payload import get_seq, telemetry
+from gateway.contract.errors import PayloadError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import get_seq, telemetry
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind, summary_payload
 from gateway.telemetry.sequence import KeyStats, SeqEvent, SequenceTracker
 from gateway.telemetry.writer import RecordingWriter

@@ -27,8 +27,8 @@ from typing import Any
 
 import msgpack
 
-from gateway.errors import RigbusError
-from gateway.keys import CONTRACT_VERSION
+from gateway.contract.errors import RigbusError
+from gateway.contract.keys import CONTRACT_VERSION
 
 #: First bytes of every recording (PNG-style: a high byte and CR LF catch text-mode mangling).
 FILE_MAGIC = b"\x89RBREC\r\n"

@@ -1,7 +1,7 @@
 """Decoded views of a recording: telemetry maps per key suffix, flattened controller state, as-of merge.
 
 Shared by :mod:`~gateway.telemetry.export` and :mod:`~gateway.telemetry.plot`. Payloads are
-parsed with :func:`gateway.payload.telemetry`; a record that is not contract msgpack with a
+parsed with :func:`gateway.contract.payloads.telemetry`; a record that is not contract msgpack with a
 finite ``t`` is skipped and counted, never fatal.
 
 The controller's state map is still being defined; these names are accepted (first match wins)
@@ -29,9 +29,9 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from gateway.errors import ConfigError, PayloadError
-from gateway.keys import parse_key
-from gateway.payload import get_number, telemetry
+from gateway.contract.errors import ConfigError, PayloadError
+from gateway.contract.keys import parse_key
+from gateway.contract.payloads import get_number, telemetry
 from gateway.telemetry.reader import RecordingReader
 from gateway.telemetry.recording import Record, RecordKind
 

@@ -34,11 +34,11 @@ from typing import Any
 import can
 import zenoh
 
-from gateway.codec import RigCodec
-from gateway.errors import FrameError, PayloadError
-from gateway.keys import RigKeys
-from gateway.payload import ENCODING, Measurement, telemetry
-from gateway.zenoh_args import make_config
+from gateway.contract.cli_options import make_config
+from gateway.contract.codec import RigCodec
+from gateway.contract.errors import FrameError, PayloadError
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import ENCODING, Measurement, telemetry
 
 logger = logging.getLogger(__name__)
 
@@ -632,7 +632,7 @@ class CommandSender:
         return self
 
     def _run(self) -> None:
-        from gateway.payload import HoistCommand, HoistMode, TopdriveCommand
+        from gateway.contract.payloads import HoistCommand, HoistMode, TopdriveCommand
 
         keys = self.telemetry.keys
         deadline = time.monotonic() + self.max_wall_s

@@ -18,7 +18,7 @@ import can
 import numpy as np
 import pytest
 
-from gateway.codec import RigCodec
+from gateway.contract.codec import RigCodec
 from tests.fault.harness import RigProcesses, TapFrame, report, shutdown_bus, wait_until
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import pytest
 
 from gateway.config import GatewayConfig, LoadcellConfig, SafeStopConfig
-from gateway.payload import HoistCommand
+from gateway.contract.payloads import HoistCommand
 from tests.fault.harness import RigProcesses, report, wait_until
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]

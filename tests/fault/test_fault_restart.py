@@ -18,7 +18,7 @@ from collections.abc import Callable
 import pytest
 
 from gateway.config import Limits
-from gateway.payload import EstopCommand, ResetCommand
+from gateway.contract.payloads import EstopCommand, ResetCommand
 from simrig.labconfig import LabRigConfig
 from simrig.node import SimRigNode
 from tests.fault.harness import CanTap, RigProcesses, report, wait_until

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from gateway.config import Limits
-from gateway.payload import pack
+from gateway.contract.payloads import pack
 from tests.fault.harness import RigProcesses, report, wait_until
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]

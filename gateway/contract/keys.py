@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from gateway.errors import ConfigError
+from gateway.contract.errors import ConfigError
 
 #: First chunk of every rigbus key.
 ROOT = "rig"

@@ -1,13 +1,13 @@
 """Strict CAN codec for the rig's DBC: signals <-> frames with rolling counter and CRC-8.
 
 Only this module (through ``rig.dbc``) knows frame ids, layouts and scaling. It wraps cantools
-and turns every way a frame can be wrong into one of our :mod:`gateway.errors`:
+and turns every way a frame can be wrong into one of our :mod:`gateway.contract.errors`:
 
-* unknown arbitration id          -> :class:`~gateway.errors.UnknownFrameError`
-* DLC not the DBC length          -> :class:`~gateway.errors.FrameLengthError`
-* CRC-8 SAE J1850 mismatch        -> :class:`~gateway.errors.CrcError`
-* value outside the DBC range     -> :class:`~gateway.errors.SignalRangeError`
-* repeated / replayed counter     -> :class:`~gateway.errors.CounterError` (:class:`CounterTracker`)
+* unknown arbitration id          -> :class:`~gateway.contract.errors.UnknownFrameError`
+* DLC not the DBC length          -> :class:`~gateway.contract.errors.FrameLengthError`
+* CRC-8 SAE J1850 mismatch        -> :class:`~gateway.contract.errors.CrcError`
+* value outside the DBC range     -> :class:`~gateway.contract.errors.SignalRangeError`
+* repeated / replayed counter     -> :class:`~gateway.contract.errors.CounterError` (:class:`CounterTracker`)
 
 Frame convention (all messages): 8 bytes, byte 6 = ``counter`` (+1 mod 256 per transmission),
 byte 7 = ``crc`` = CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF, as
@@ -27,7 +27,7 @@ import cantools
 import cantools.database
 from cantools.database.can import Message as DbcMessage
 
-from gateway.errors import (
+from gateway.contract.errors import (
     CounterError,
     CrcError,
     FrameLengthError,
@@ -64,8 +64,8 @@ def crc8_sae_j1850(data: bytes) -> int:
 
 
 def default_dbc_path() -> Path:
-    """Path of the packaged ``gateway/rig.dbc``."""
-    return Path(str(resources.files("gateway").joinpath("rig.dbc")))
+    """Path of the packaged ``gateway/contract/rig.dbc``."""
+    return Path(str(resources.files("gateway.contract").joinpath("rig.dbc")))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,6 +1,6 @@
 """Receive-side rolling counters that recover from a forged or replayed frame that jumped them ahead.
 
-:class:`gateway.codec.CounterTracker` accepts any jump ahead (lost frames) and rejects
+:class:`gateway.contract.codec.CounterTracker` accepts any jump ahead (lost frames) and rejects
 repeated or older counters. A single forged frame with a counter far ahead would then make the
 real node's next ~128 frames look like replays, and the drive-status timeout would stop the rig.
 :class:`ResyncingCounterTracker` follows the real stream again once ``RESYNC_FRAMES`` rejected
@@ -10,8 +10,8 @@ that stream and the frame is accepted. Every rejected frame is still reported (a
 
 from __future__ import annotations
 
-from gateway.codec import COUNTER_MODULO, CounterTracker, DecodedFrame
-from gateway.errors import CounterError
+from gateway.contract.codec import COUNTER_MODULO, CounterTracker, DecodedFrame
+from gateway.contract.errors import CounterError
 
 
 class ResyncingCounterTracker:

@@ -7,7 +7,7 @@ hoist velocity is downward.
 
 Payloads from the network are untrusted. :func:`unpack` bounds size and container lengths,
 accepts only a flat map of scalars and rejects NaN/inf; the ``*Command.from_payload`` parsers
-check every field's presence and type. Both raise :class:`~gateway.errors.PayloadError`.
+check every field's presence and type. Both raise :class:`~gateway.contract.errors.PayloadError`.
 Clamping to the rig's limits and staleness/order checks are the gateway's job, not this module's.
 """
 
@@ -21,7 +21,7 @@ from typing import Any
 
 import msgpack
 
-from gateway.errors import PayloadError
+from gateway.contract.errors import PayloadError
 
 ENCODING = "application/msgpack"
 #: Largest command payload accepted, bytes. Real commands are < 100 bytes.
