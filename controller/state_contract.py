@@ -6,10 +6,7 @@ import math
 from typing import Any
 
 from controller.program_types import ProgramStatus
-
-#: ``state/gateway`` ``state`` values in which the controller may command the rig
-#: (gateway.safety.GatewayState; SAFE_STOP, ESTOP and LINK_LOST are not).
-HEALTHY_GATEWAY_STATES = frozenset({"IDLE", "ACTIVE"})
+from gateway.contract.states import HEALTHY_GATEWAY_STATES
 
 
 def gateway_health(state: dict[str, Any]) -> tuple[bool, str]:

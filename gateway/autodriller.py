@@ -17,28 +17,12 @@ output is a hoist velocity in m/s, positive = down (DBC convention): more WOB wa
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from gateway.config import AutodrillerConfig, Limits
+from gateway.contract.laws import LowPass, WobPiLaw
 
-
-class LowPass:
-    """First-order low-pass filter ``y += (x - y) * dt / (tau + dt)`` (exact for steps)."""
-
-    def __init__(self, tau_s: float, initial: float | None = None) -> None:
-        self.tau_s = tau_s
-        self.value: float | None = initial
-
-    def reset(self, value: float | None = None) -> None:
-        self.value = value
-
-    def step(self, x: float, dt_s: float) -> float:
-        if self.value is None or not math.isfinite(self.value):
-            self.value = x
-        elif dt_s > 0:
-            self.value += (x - self.value) * dt_s / (self.tau_s + dt_s)
-        return self.value
+__all__ = ["Autodriller", "AutodrillerComponents", "LowPass"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,19 +45,14 @@ class Autodriller:
     def __init__(self, cfg: AutodrillerConfig, limits: Limits) -> None:
         self.cfg = cfg
         self.limits = limits
-        self._integral_m_s = 0.0
+        self.law = WobPiLaw(cfg)
         self._backoff_i_kg = 0.0
-        self._last_wob_kg: float | None = None
         self.components = AutodrillerComponents(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
 
     def reset(self, output_m_s: float = 0.0) -> None:
         """Restart bumplessly from ``output_m_s`` (e.g. the velocity in use when WOB mode starts)."""
-        self._integral_m_s = self._clamp(output_m_s)
+        self.law.reset(output_m_s)
         self._backoff_i_kg = 0.0
-        self._last_wob_kg = None
-
-    def _clamp(self, v_m_s: float) -> float:
-        return min(self.cfg.max_down_m_s, max(-self.cfg.max_up_m_s, v_m_s))
 
     def effective_setpoint(self, wob_sp_kg: float, torque_filt_nm: float) -> tuple[float, float]:
         """(setpoint after the torque back-off and the WOB limit, back-off in kg); no state change."""
@@ -94,21 +73,10 @@ class Autodriller:
 
     def step(self, wob_sp_kg: float, wob_filt_kg: float, torque_filt_nm: float, dt_s: float) -> float:
         """One control step; returns the hoist velocity setpoint in m/s (positive = down)."""
-        cfg = self.cfg
         self._update_backoff(wob_sp_kg, torque_filt_nm, dt_s)
         sp, backoff_kg = self.effective_setpoint(wob_sp_kg, torque_filt_nm)
-        error = sp - wob_filt_kg
-        p = cfg.kp_m_s_per_kg * error
-        d = 0.0
-        if self._last_wob_kg is not None and dt_s > 0 and cfg.kd_m_per_kg:
-            d = -cfg.kd_m_per_kg * (wob_filt_kg - self._last_wob_kg) / dt_s
-        self._last_wob_kg = wob_filt_kg
-        candidate_i = self._clamp(self._integral_m_s + cfg.ki_m_s2_per_kg * error * dt_s)
-        raw = p + candidate_i + d
-        out = self._clamp(raw)
-        saturated = out != raw
-        # Conditional integration: integrate only if that does not push further into saturation.
-        if not saturated or (raw > out and error < 0) or (raw < out and error > 0):
-            self._integral_m_s = candidate_i
-        self.components = AutodrillerComponents(sp, error, p, self._integral_m_s, d, out, backoff_kg, saturated)
-        return out
+        t = self.law.step(sp, wob_filt_kg, dt_s)
+        self.components = AutodrillerComponents(
+            sp, t.error_kg, t.p_m_s, t.i_m_s, t.d_m_s, t.output_m_s, backoff_kg, t.saturated
+        )
+        return t.output_m_s

@@ -29,12 +29,12 @@ from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusEr
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, pack
 from gateway.contract.rxcounter import ResyncingCounterTracker
+from gateway.contract.states import GatewayState
 from gateway.control import ControlCore, CycleResult, DriveCommands
 from gateway.health import Health
 from gateway.latch import EstopLatchFile
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
-from gateway.safety import GatewayState
 
 logger = logging.getLogger(__name__)
 #: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).

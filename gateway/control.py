@@ -18,12 +18,16 @@ from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.contract.codec import DecodedFrame
 from gateway.contract.payloads import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
+from gateway.contract.states import (
+    HOIST_STOP_FAULTS,
+    TOPDRIVE_STOP_FAULTS,
+    GatewayState,
+    HoistFault,
+    TopdriveFault,
+)
 from gateway.health import Health
 from gateway.measurement import build_measurement
 from gateway.safety import (
-    HOIST_FAULT_MASK,
-    TOPDRIVE_FAULT_MASK,
-    GatewayState,
     HoistAction,
     SafetyDecision,
     SafetyInputs,
@@ -34,7 +38,6 @@ from gateway.safety import (
 logger = logging.getLogger(__name__)
 
 #: Fault bit 0 of both drive status frames: comm_timeout (DBC CM_ BO_ 512 / 528).
-COMM_TIMEOUT_BIT = 0b1
 #: Status frames whose age the supervisor watches (status_timeout_s).
 WATCHED_FRAMES = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 CLOCK_FRAME = "RIG_CLOCK"
@@ -262,8 +265,8 @@ class ControlCore:
         if self.decision.state is GatewayState.ESTOP or now_s - self._last_auto_reset_s < self.AUTO_RESET_INTERVAL_S:
             return
         faults = [int(self.signals.get(n, {}).get("fault", 0)) for n in ("HOIST_STATUS", "TOPDRIVE_STATUS")]
-        others = faults[0] & HOIST_FAULT_MASK or faults[1] & TOPDRIVE_FAULT_MASK
-        if any(f & COMM_TIMEOUT_BIT for f in faults) and not others:
+        others = faults[0] & HOIST_STOP_FAULTS or faults[1] & TOPDRIVE_STOP_FAULTS
+        if (faults[0] & HoistFault.COMM_TIMEOUT or faults[1] & TopdriveFault.COMM_TIMEOUT) and not others:
             logger.warning("drive comm_timeout latched (faults 0x%02X/0x%02X): sending a reset pulse", *faults)
             self._reset_cycles = 1
             self._last_auto_reset_s = now_s

@@ -9,12 +9,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from gateway.contract.payloads import Measurement
+from gateway.contract.states import TopdriveFault
 
 if TYPE_CHECKING:
     from gateway.control import ControlCore
-
-#: TOPDRIVE_STATUS fault bit 1: stall (DBC CM_ BO_ 528).
-STALL_BIT = 0b10
 
 
 def build_measurement(core: ControlCore, now_s: float) -> Measurement:
@@ -30,7 +28,7 @@ def build_measurement(core: ControlCore, now_s: float) -> Measurement:
         on_bottom=core.on_bottom, wob_filt_kg=core.wob_filter.value or 0.0, tare_kg=core.tare_kg,
         state=str(core.decision.state), estop=bool(io.get("estop", 0)),
         upper_limit=bool(io.get("upper_limit", 0)), lower_limit=bool(io.get("lower_limit", 0)),
-        target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & STALL_BIT),
+        target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & TopdriveFault.STALL),
         hoist_fault=int(hoist.get("fault", 0)), topdrive_fault=int(td.get("fault", 0)), speed=core.speed,
         extra={"hoist_cmd_m_s": core.velocity_out_m_s, "rpm_cmd": core.rpm_out,
                "torque_filt_nm": core.torque_filter.value or 0.0, "pressure_bar": pump.get("pressure", 0.0)},

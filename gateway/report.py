@@ -14,8 +14,8 @@ import zenoh
 
 from gateway import __version__
 from gateway.contract.keys import CONTRACT_VERSION
+from gateway.contract.states import GatewayState
 from gateway.control import WATCHED_FRAMES
-from gateway.safety import GatewayState
 
 if TYPE_CHECKING:
     from gateway.bridge import Gateway

@@ -28,24 +28,13 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from gateway.config import GatewayConfig
-
-
-class GatewayState(StrEnum):
-    """Published as ``state`` in ``state/gateway`` and ``meas``."""
-
-    IDLE = "IDLE"
-    ACTIVE = "ACTIVE"
-    SAFE_STOP = "SAFE_STOP"
-    ESTOP = "ESTOP"
-    LINK_LOST = "LINK_LOST"
-
-
-class SafeStopPhase(StrEnum):
-    NONE = "NONE"
-    HALT = "HALT"
-    LIFT_OFF = "LIFT_OFF"
-    SPIN_DOWN = "SPIN_DOWN"
-    DONE = "DONE"
+from gateway.contract.states import (
+    HOIST_STOP_FAULTS,
+    TOPDRIVE_STOP_FAULTS,
+    DriveState,
+    GatewayState,
+    SafeStopPhase,
+)
 
 
 class HoistAction(StrEnum):
@@ -62,13 +51,6 @@ class TopdriveAction(StrEnum):
     SPIN_DOWN = "spin_down"  # ramp to 0 at the safe-stop ramp rate
     QUICK_STOP = "quick_stop"
 
-
-#: Hoist fault bits that stop the rig (DBC: 3 overload, 4 drive_fault); limits are interlocks.
-HOIST_FAULT_MASK = 0b11000
-#: Top-drive fault bits that stop the rig (DBC: 1 stall, 2 over_torque, 4 drive_fault).
-TOPDRIVE_FAULT_MASK = 0b10110
-#: Drive status ``state`` value for FAULT (DBC VAL_).
-DRIVE_STATE_FAULT = 2
 
 
 @dataclass(slots=True)
@@ -167,9 +149,9 @@ class SafetySupervisor:
         for name, age in sorted(inp.status_ages_s.items()):
             if age is None or age > limit:
                 cond.append(f"status_timeout:{name}")
-        if inp.hoist_fault & HOIST_FAULT_MASK or inp.hoist_state == DRIVE_STATE_FAULT:
+        if inp.hoist_fault & HOIST_STOP_FAULTS or inp.hoist_state == DriveState.FAULT:
             cond.append(f"hoist_fault:0x{inp.hoist_fault:02X}")
-        if inp.topdrive_fault & TOPDRIVE_FAULT_MASK or inp.topdrive_state == DRIVE_STATE_FAULT:
+        if inp.topdrive_fault & TOPDRIVE_STOP_FAULTS or inp.topdrive_state == DriveState.FAULT:
             cond.append(f"topdrive_fault:0x{inp.topdrive_fault:02X}")
         return cond
 

@@ -23,12 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gateway.contract.states import GatewayState
+
 #: Length of the "final" window at the end of the optimisation, rig seconds.
 FINAL_WINDOW_S = 60.0
 #: cm/min per m/h.
 CM_MIN_PER_M_H = 100.0 / 60.0
 #: Gateway states that are faults when entered.
-STOP_STATES = frozenset({"SAFE_STOP", "ESTOP", "LINK_LOST"})
+STOP_STATES = frozenset({GatewayState.SAFE_STOP, GatewayState.ESTOP, GatewayState.LINK_LOST})
 #: Controller flags (CSV columns) whose rising edges count as constraint events.
 CONSTRAINT_FLAGS = ("predictive_active", "reactive_active", "apriori_active", "rop_limit_active")
 

@@ -11,28 +11,22 @@ noisy guide-frame position) to its own estimator (the controller's Kalman filter
 rig's control program did; the simulated founder layer (Eq. 17) acts in the plant, so the block
 moves at the foundered rate and the estimate sees it.
 
-The autodriller mirrors the gateway's (PI on filtered WOB, conditional integration, output
-limits) but lives here because simrig may only import gateway's contract modules.
+The autodriller and the WOB filter are the gateway's own laws (:mod:`gateway.contract.laws`);
+the gateway adds its WOB limit and torque back-off on top.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 
 from gateway.contract.errors import ConfigError
+from gateway.contract.laws import LowPass, WobPiLaw
+from gateway.contract.payloads import HoistMode
 from simrig.bitrock import M_S_TO_CM_MIN
 from simrig.plant import LabRig, LabRigConfig, LabRigState
-
-
-class HoistMode(Enum):
-    """What the hoist command means."""
-
-    VELOCITY = "velocity"  # hoist velocity setpoint, m/s, positive down
-    WOB = "wob"  # WOB setpoint, kg, through the autodriller
 
 
 @dataclass(frozen=True)
@@ -46,35 +40,12 @@ class LabAutodrillerConfig:
     max_up_m_s: float = 0.002
 
 
-class LabAutodriller:
-    """``step(wob_sp_kg, wob_filt_kg, dt_s) -> velocity`` with conditional integration (no wind-up)."""
+class LabAutodriller(WobPiLaw):
+    """The rig's autodriller: the contract's WOB law with the lab gains (``step(...).output_m_s``)."""
 
     def __init__(self, config: LabAutodrillerConfig) -> None:
+        super().__init__(config)
         self.config = config
-        self._integral_m_s = 0.0
-        self._last_wob_kg: float | None = None
-
-    def reset(self, output_m_s: float = 0.0) -> None:
-        """Bumpless restart from the velocity in use."""
-        self._integral_m_s = self._clamp(output_m_s)
-        self._last_wob_kg = None
-
-    def _clamp(self, v: float) -> float:
-        return min(self.config.max_down_m_s, max(-self.config.max_up_m_s, v))
-
-    def step(self, wob_sp_kg: float, wob_filt_kg: float, dt_s: float) -> float:
-        c = self.config
-        error = wob_sp_kg - wob_filt_kg
-        d = 0.0
-        if c.kd_m_per_kg and self._last_wob_kg is not None:
-            d = -c.kd_m_per_kg * (wob_filt_kg - self._last_wob_kg) / dt_s  # on the measurement: no setpoint kick
-        self._last_wob_kg = wob_filt_kg
-        candidate = self._clamp(self._integral_m_s + c.ki_m_s2_per_kg * error * dt_s)
-        raw = c.kp_m_s_per_kg * error + candidate + d
-        out = self._clamp(raw)
-        if out == raw or (raw > out and error < 0) or (raw < out and error > 0):
-            self._integral_m_s = candidate
-        return out
 
 
 @dataclass
@@ -132,7 +103,7 @@ class OfflineLabRig:
         self._mode = HoistMode.VELOCITY
         self._velocity_m_s = 0.0
         self._wob_sp_kg = 0.0
-        self._wob_filt_kg: float | None = None
+        self.wob_filter = LowPass(self.config.wob_filter_tau_s)
         self.last: LabSample | None = None
         self._snapshot: LabRigState | None = None
         for enable in (self.plant.enable_hoist, self.plant.enable_topdrive, self.plant.enable_pump):
@@ -170,7 +141,7 @@ class OfflineLabRig:
             total += self.plant.state.hookload_kg
         self.tare_kg = total / self.config.tare_samples
         self._snapshot = None
-        self._wob_filt_kg = None
+        self.wob_filter.reset()
         return self.tare_kg
 
     def step(self) -> LabSample:
@@ -180,19 +151,16 @@ class OfflineLabRig:
         # The snapshot taken after the previous cycle is this cycle's measurement (same noise draw).
         before = self._snapshot if self._snapshot is not None else self.plant.state
         wob_raw = before.hookload_kg - self.tare_kg
-        if self._wob_filt_kg is None:
-            self._wob_filt_kg = wob_raw
-        else:
-            self._wob_filt_kg += (wob_raw - self._wob_filt_kg) * dt / (cfg.wob_filter_tau_s + dt)
+        wob_filt = self.wob_filter.step(wob_raw, dt)
         if self._mode is HoistMode.WOB:
-            self._velocity_m_s = self.autodriller.step(self._wob_sp_kg, self._wob_filt_kg, dt)
+            self._velocity_m_s = self.autodriller.step(self._wob_sp_kg, wob_filt, dt).output_m_s
         self.plant.set_hoist_velocity(self._velocity_m_s)
         self.plant.set_flow(cfg.flow_lpm)
         self.plant.step(dt)
         s = self._snapshot = self.plant.state
         self.last = LabSample(
             t_s=s.t_s,
-            wob_kg=self._wob_filt_kg,
+            wob_kg=wob_filt,
             wob_raw_kg=wob_raw,
             hookload_kg=s.hookload_kg,
             hoist_vel_m_s=s.hoist_vel_m_s,

@@ -8,8 +8,14 @@ from collections.abc import Callable
 
 import pytest
 import zenoh
+from hypothesis import HealthCheck, settings
 
 from gateway.contract.cli_options import make_config
+
+# Property tests judge behaviour, not speed: on a loaded 2-core CI machine input generation can be
+# slow, which must not fail a run (the examples and their count stay the same).
+settings.register_profile("rigbus", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("rigbus")
 
 
 def free_port() -> int:

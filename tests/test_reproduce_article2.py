@@ -47,9 +47,9 @@ def test_autodriller_holds_the_wob_setpoint() -> None:
 def test_autodriller_does_not_wind_up_in_saturation() -> None:
     ad = LabAutodriller(LabAutodrillerConfig())
     for _ in range(1000):  # a huge error for 20 s: the output saturates downward
-        out = ad.step(100.0, 0.0, 0.02)
+        out = ad.step(100.0, 0.0, 0.02).output_m_s
     assert out == pytest.approx(0.002)
-    out = ad.step(0.0, 10.0, 0.02)  # the error reverses: the output must reverse at once
+    out = ad.step(0.0, 10.0, 0.02).output_m_s  # the error reverses: the output must reverse at once
     assert out < 0.002 - 1e-4
 
 
