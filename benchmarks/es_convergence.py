@@ -7,9 +7,12 @@ noisy block position. Plants: the full-scale rig of Article 1 (8 1/2 in, 150 rpm
 50 Hz, ``simrig.offline``).
 "Reached" = the plant's true static ``J`` at the seeker's base WOB first gets within 5 % of the
 way from the start to the optimum (and stays there for the rest of the run). The ratio is
-classical / proposed (> 1: the proposed ES is faster).
+classical / proposed (> 1: the proposed ES is faster); ``warm/classical`` is the time of the proposed
+ES with the warm start (:mod:`controller.warmstart`: a WOB step test inside the limits, a local
+quadratic, ES from its optimum) over classical ES. Every time counts from the first seeker step, so
+the warm start's step test is included in its time.
 
-    .venv/bin/python benchmarks/es_convergence.py [--seeds 3] [--max-s 30000] [--lab-max-s 700]
+    .venv/bin/python benchmarks/es_convergence.py [--seeds 5] [--max-s 30000] [--lab-max-s 700]
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from controller.classical import ClassicalEs, ClassicalEsConfig
 from controller.es import Sample, WobSeeker
 from controller.estimators import RopKalmanFilter
 from controller.reproduce.lab_blocks import lab_j_optimum_kg
+from controller.warmstart import StepTestConfig, WarmStart
 from simrig.bitrock import CONCRETE_A
 from simrig.founder import founder_rop
 from simrig.fullscale import ARTICLE1_LAW, ARTICLE1_NOISE, FullScaleConfig, FullScaleRig, SensorNoise
@@ -49,8 +53,10 @@ def run(kind: str, seed: int, noisy: bool, max_s: int) -> tuple[float, float]:
     rig = FullScaleRig(FullScaleConfig(law=ARTICLE1_LAW, noise=ARTICLE1_NOISE if noisy else SensorNoise()),
                        np.random.default_rng(seed))  # fmt: skip
     kf = RopKalmanFilter(3e-5, 1e-2)
-    if kind == "proposed":
+    if kind in ("proposed", "warm"):
         seeker = WobSeeker.article1(WOB0, noisy=True, gain=GAIN)
+        if kind == "warm":
+            seeker = WarmStart(seeker, StepTestConfig.full_scale())
     else:
         classical = ClassicalEs(ClassicalEsConfig(u0=WOB0, amplitude=AMPLITUDE, period_s=PERIOD, gain=GAIN))
     j0, j_opt = true_j(WOB0), true_j(ARTICLE1_LAW.j_optimum_kg(RPM, MU))
@@ -66,7 +72,7 @@ def run(kind: str, seed: int, noisy: bool, max_s: int) -> tuple[float, float]:
             rop = m.rop_true_m_h
         if t < HOLD_S:
             continue
-        if kind == "proposed":
+        if kind != "classical":
             sp = seeker.step(Sample(wob=m.wob_kg, rpm=m.rpm, torque=m.torque_nm, rop=rop), 1.0)
             wob_sp, base = sp.wob, sp.wob0
         else:
@@ -105,8 +111,10 @@ def run_lab(kind: str, seed: int, max_s: float) -> tuple[float, float]:
         rig.command_wob(min(LAB_WOB0, 2.0 + k * dt))
         s = rig.step()
         kf.update(-s.block_pos_m, dt)
-    if kind == "proposed":
+    if kind in ("proposed", "warm"):
         seeker = WobSeeker.article2_lab(LAB_WOB0)
+        if kind == "warm":
+            seeker = WarmStart(seeker, StepTestConfig.lab())
     else:  # same amplitude, period and per-second gain as the proposed preset (gamma = 0.006 per sample)
         classical = ClassicalEs(ClassicalEsConfig(u0=LAB_WOB0, amplitude=2.5, period_s=40.0, gain=0.006 / dt))
     j0, j_opt = lab_true_j(LAB_WOB0), lab_true_j(lab_j_optimum_kg())
@@ -115,7 +123,7 @@ def run_lab(kind: str, seed: int, max_s: float) -> tuple[float, float]:
     for k in range(int(max_s / dt)):
         s = rig.step()
         rop = kf.update(-s.block_pos_m, dt)
-        if kind == "proposed":
+        if kind != "classical":
             sp = seeker.step(Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=rop), dt)
             rig.command_wob(sp.wob)
             base = sp.wob0
@@ -132,9 +140,26 @@ def run_lab(kind: str, seed: int, max_s: float) -> tuple[float, float]:
     return reached, base
 
 
+def _row(label: str, results: dict[str, tuple[float, float]], wall_s: float, digits: int) -> str:
+    tc = results["classical"][0]
+    parts = [f"{label:>14}:"]
+    for kind in KINDS:
+        t, w = results[kind]
+        parts.append(f"{kind} {t:8.0f} s (base {w:8.{digits}f} kg)")
+    tp, tw = results["proposed"][0], results["warm"][0]
+    ratio = tc / tp if tp > 0 and math.isfinite(tc) else math.inf
+    warm_ratio = tw / tc if math.isfinite(tc) and tc > 0 else math.nan
+    parts.append(f"ratio classical/proposed {ratio:5.2f}  warm/classical {warm_ratio:5.2f}  [{wall_s:.1f} s wall]")
+    return "  ".join(parts)
+
+
+#: Seekers compared, in print order: the proposed least-squares ES, classical ES, proposed + warm start.
+KINDS = ("proposed", "classical", "warm")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--max-s", type=int, default=30000)
     ap.add_argument("--lab-max-s", type=float, default=700.0, help="lab run length, s (the block is 0.6 m)")
     args = ap.parse_args()
@@ -144,23 +169,15 @@ def main() -> None:
         seeds = [0] if not noisy else list(range(1, args.seeds + 1))
         for seed in seeds:
             t0 = time.perf_counter()
-            tp, wp = run("proposed", seed, noisy, args.max_s)
-            tc, wc = run("classical", seed, noisy, args.max_s)
-            wall = time.perf_counter() - t0
-            ratio = tc / tp if tp > 0 and math.isfinite(tc) else math.inf
+            results = {kind: run(kind, seed, noisy, args.max_s) for kind in KINDS}
             label = f"noisy seed {seed}" if noisy else "noise-free"
-            print(f"{label:>14}: proposed {tp:8.0f} s (base {wp:6.0f} kg)  classical {tc:8.0f} s (base {wc:6.0f} kg)"
-                  f"  ratio classical/proposed {ratio:5.2f}  [{wall:.1f} s wall]")  # fmt: skip
+            print(_row(label, results, time.perf_counter() - t0, 0), flush=True)
     print(f"plant: Article 2 lab rig, concrete A, optimum {lab_j_optimum_kg():.2f} kg; start {LAB_WOB0:.0f} kg;"
           " A=2.5 kg, P=40 s, gamma=0.006 per 50 Hz sample")  # fmt: skip
     for seed in range(1, args.seeds + 1):
         t0 = time.perf_counter()
-        tp, wp = run_lab("proposed", seed, args.lab_max_s)
-        tc, wc = run_lab("classical", seed, args.lab_max_s)
-        wall = time.perf_counter() - t0
-        ratio = tc / tp if tp > 0 and math.isfinite(tc) else math.inf
-        print(f"{'lab seed ' + str(seed):>14}: proposed {tp:8.0f} s (base {wp:6.2f} kg)  classical {tc:8.0f} s"
-              f" (base {wc:6.2f} kg)  ratio classical/proposed {ratio:5.2f}  [{wall:.1f} s wall]")  # fmt: skip
+        results = {kind: run_lab(kind, seed, args.lab_max_s) for kind in KINDS}
+        print(_row(f"lab seed {seed}", results, time.perf_counter() - t0, 2), flush=True)
 
 
 if __name__ == "__main__":

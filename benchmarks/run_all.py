@@ -125,24 +125,37 @@ def simrig_rows(r: Run) -> list[Row]:
     return rows
 
 
+def _mean_finite(values: list[float]) -> tuple[float | None, int]:
+    finite = [v for v in values if math.isfinite(v)]
+    return (sum(finite) / len(finite) if finite else None), len(values) - len(finite)
+
+
 def es_rows(r: Run) -> list[Row]:
     rows = []
-    tail = r": proposed\s+([\d.]+) s.*?classical\s+([\d.]+|nan) s"
+    num = r"([\d.]+|nan|inf) s \(base\s+([\d.]+) kg\)"
+    tail = rf": proposed\s+{num}\s+classical\s+{num}\s+warm\s+{num}"
     plants = (("Article 1 full scale", r"noisy seed \d+" + tail), ("Article 2 lab", r"lab seed \d+" + tail))
     for plant, pattern in plants:
-        pairs = [(float(a), float(b)) for a, b in re.findall(pattern, r.stdout)]
-        if not pairs:
+        runs = [tuple(float(x) for x in m) for m in re.findall(pattern, r.stdout)]
+        if not runs:
             rows.append(Row(f"ES convergence, {plant}", "not measured", "-", "-"))
             continue
-        proposed = sum(p for p, _ in pairs) / len(pairs)
-        classical = [c for _, c in pairs if math.isfinite(c)]
-        missed = len(pairs) - len(classical)
-        base = f"classical ES {sum(classical) / len(classical):.0f} s" if classical else "classical ES never"
-        if missed:
-            base += f" ({missed} of {len(pairs)} runs never reached it)"
-        rows.append(Row(f"ES convergence to 95 % of the optimum, {plant} (mean of {len(pairs)} noisy runs)",
-                        f"{proposed:.0f} s rig", base,
-                        f"{_ratio(sum(classical) / len(classical), proposed, 2)} faster" if classical else "-"))
+        n = len(runs)
+        proposed, p_miss = _mean_finite([x[0] for x in runs])
+        classical, c_miss = _mean_finite([x[2] for x in runs])
+        warm, w_miss = _mean_finite([x[4] for x in runs])
+        base = "classical ES never" if classical is None else f"classical ES {classical:.0f} s"
+        if c_miss:
+            base += f" ({c_miss} of {n} runs never reached it)"
+        for label, value, miss, how in (("proposed ES", proposed, p_miss, "faster"),
+                                        ("proposed ES + warm start", warm, w_miss, "faster")):
+            text = "never" if value is None else f"{value:.0f} s rig"
+            if miss:
+                text += f" ({miss} of {n} never)"
+            ratio = "-" if value is None or classical is None else (
+                f"{classical / value:.2f}x {how} ({value / classical:.2f}x the time)")
+            rows.append(Row(f"ES time to 95 % of the optimum, {plant}, {label} (mean of {n} noisy runs)",
+                            text, base, ratio))
     return rows
 
 

@@ -99,6 +99,9 @@ class WobRpmSeekerConfig:
 class WobRpmSeeker:
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
 
+    #: The objective (MSE) is minimised.
+    MAXIMISE = False
+
     def __init__(self, config: WobRpmSeekerConfig) -> None:
         self.config = config
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)

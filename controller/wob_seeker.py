@@ -79,6 +79,9 @@ class WobSeekerConfig:
 class WobSeeker:
     """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
 
+    #: The objective is maximised (``J = ROP - mu*WOB``).
+    MAXIMISE = True
+
     def __init__(self, config: WobSeekerConfig) -> None:
         self.config = config
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)

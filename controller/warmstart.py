@@ -1,0 +1,240 @@
+"""Warm start (thesis Section 5.2, model-based initialisation): a WOB step test, a local quadratic, then ES.
+
+The thesis suggests starting ES from a model's "good guess" of the optimum instead of wherever the
+driller happened to be. :class:`WarmStart` wraps a seeker (``WobSeeker`` or ``WobRpmSeeker``):
+
+1. **step test** - before the seeker's first excitation period, the base WOB climbs a staircase
+   ``WOB0, WOB0 + step, ...`` inside the a-priori limits, holding each level ``hold_s`` and averaging
+   the seeker's own objective ``J`` over the last ``hold_s - settle_s`` of it (the autodriller and
+   the ROP filter settle first). The climb stops at the first level that is worse than the best
+   one so far (the optimum is behind), at the WOB limit (``wob_max - A - margin``, so the seeker
+   keeps room for its dither), or when the torque projected for the next level (linear in the
+   levels' mean torques) reaches ``torque_fraction * T_limit`` - the test never drives into the
+   torque constraint the seeker itself would stop at.
+2. **model** - a least-squares quadratic ``J(WOB)`` through the best level and its neighbours; the
+   start point is its vertex clipped to the tested neighbourhood (no extrapolation beyond one
+   step) and to the limits; a non-concave fit (for maximisation) falls back to the best level.
+3. **ES** - the wrapped seeker is reset at that WOB and takes over; it corrects the model error.
+
+Pure: driven by ``step(sample, dt)`` like the seekers; no clock. The step test reports
+``adapting=False`` so a drilling program still counts it as excitation (not optimisation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from controller.sample import Sample, SeekerState, Setpoint
+from gateway.contract.errors import ConfigError
+
+
+class WarmStartable(Protocol):
+    """What :class:`WarmStart` needs of the wrapped seeker (both seekers have it)."""
+
+    wob0: float
+    MAXIMISE: bool
+
+    def objective(self, sample: Sample) -> float: ...
+
+    def observe(self, sample: Sample, dt: float) -> None: ...
+
+    def step(self, sample: Sample, dt: float) -> Setpoint: ...
+
+    def reset(self, wob0: float | None = None) -> None: ...
+
+    @property
+    def state(self) -> SeekerState: ...
+
+
+@dataclass(frozen=True)
+class StepTestConfig:
+    """The staircase (units in the names). Lab defaults: 5 kg steps of 12 s (6 s settling)."""
+
+    step_kg: float = 5.0
+    hold_s: float = 12.0
+    settle_s: float = 6.0
+    max_levels: int = 8
+    #: Stop before a level whose projected torque exceeds this fraction of the seeker's limit.
+    torque_fraction: float = 0.9
+    #: Upper WOB of the test, kg; None: the seeker's a-priori maximum minus amplitude and margin.
+    wob_max_kg: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.step_kg > 0 and self.hold_s > 0 and 0 <= self.settle_s < self.hold_s and self.max_levels >= 2):
+            raise ConfigError(f"warm start step test needs step > 0, 0 <= settle < hold, >= 2 levels: {self}")
+        if not 0.0 < self.torque_fraction <= 1.0:
+            raise ConfigError(f"warm start torque_fraction must be in (0, 1], got {self.torque_fraction}")
+
+    @classmethod
+    def lab(cls) -> StepTestConfig:
+        """Lab rig (Article 2 plant, 50 Hz): 5 kg steps, 12 s each."""
+        return cls()
+
+    @classmethod
+    def full_scale(cls) -> StepTestConfig:
+        """Full-scale rig (Article 1/3 plants, 1 s steps): 1000 kg steps of 120 s (60 s settling)."""
+        return cls(step_kg=1000.0, hold_s=120.0, settle_s=60.0, max_levels=12)
+
+
+@dataclass(frozen=True)
+class Level:
+    """One tested level: WOB setpoint, mean measured WOB, mean objective and torque over the hold."""
+
+    wob_sp_kg: float
+    wob_kg: float
+    objective: float
+    torque_nm: float
+
+
+def quadratic_optimum(wob_kg: list[float], j: list[float], maximise: bool, lo_kg: float, hi_kg: float) -> float:
+    """Vertex of the least-squares quadratic ``J(WOB)`` through the best point and its neighbours.
+
+    Clipped to the span of the points used and to ``[lo_kg, hi_kg]``; the best point itself when
+    fewer than three points are given or the fit has the wrong curvature.
+    """
+    if not wob_kg:
+        raise ValueError("quadratic_optimum needs at least one point")
+    sign = 1.0 if maximise else -1.0
+    best = max(range(len(j)), key=lambda i: sign * j[i])
+    fallback = min(max(wob_kg[best], lo_kg), hi_kg)
+    if len(j) < 3:
+        return fallback
+    first = min(max(best - 1, 0), len(j) - 3)
+    xs = np.asarray(wob_kg[first : first + 3], dtype=float)
+    ys = np.asarray(j[first : first + 3], dtype=float)
+    a, b, _ = np.polyfit(xs, ys, 2)
+    if not sign * a < 0.0:  # not concave (maximise) / convex (minimise): no interior optimum
+        return fallback
+    vertex = -b / (2.0 * a)
+    return float(min(max(vertex, xs.min(), lo_kg), xs.max(), hi_kg))
+
+
+class WarmStart:
+    """``step(sample, dt) -> Setpoint``: the step test, then the wrapped seeker from the fitted optimum."""
+
+    def __init__(self, seeker: WarmStartable, config: StepTestConfig | None = None) -> None:
+        self.seeker = seeker
+        self.config = c = config if config is not None else StepTestConfig()
+        limits = seeker.config.limits  # type: ignore[attr-defined]
+        amplitude = _amplitude(seeker)
+        top = limits.wob_max_kg - amplitude - limits.margin_wob_kg
+        self._lo_kg = limits.wob_min_kg + amplitude + limits.margin_wob_kg
+        self._hi_kg = top if c.wob_max_kg is None else min(top, c.wob_max_kg)
+        self._torque_limit_nm = float(seeker.config.torque_limit_nm)  # type: ignore[attr-defined]
+        self._maximise = bool(seeker.MAXIMISE)
+        self._rpm = float(getattr(seeker.config, "rpm", getattr(seeker, "rpm0", 0.0)))  # type: ignore[attr-defined]
+        self.levels: list[Level] = []
+        self.start_wob_kg: float | None = None
+        self.fitted_wob_kg: float | None = None
+        self.stop_reason = ""
+        self._level_sp = float(seeker.wob0)
+        self._t_in_level = 0.0
+        self._acc: list[tuple[float, float, float]] = []
+        self._state = SeekerState()
+
+    @property
+    def testing(self) -> bool:
+        """True while the step test runs (before the wrapped seeker takes over)."""
+        return self.fitted_wob_kg is None
+
+    @property
+    def state(self) -> SeekerState:
+        return self.seeker.state if not self.testing else self._state
+
+    @property
+    def wob0(self) -> float:
+        return self.seeker.wob0 if not self.testing else self._level_sp
+
+    def objective(self, sample: Sample) -> float:
+        return self.seeker.objective(sample)
+
+    def observe(self, sample: Sample, dt: float) -> None:
+        """Ramp-up samples go to the wrapped seeker (its windows are reset when it takes over)."""
+        self.seeker.observe(sample, dt)
+
+    def step(self, sample: Sample, dt: float) -> Setpoint:
+        if not self.testing:
+            return self.seeker.step(sample, dt)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        c = self.config
+        j = self.seeker.objective(sample)
+        self._t_in_level += dt
+        if self._t_in_level > c.settle_s and math.isfinite(j):
+            self._acc.append((sample.wob, j, sample.torque))
+        if sample.torque >= self._torque_limit_nm:
+            # A level that already violates the limit ends the test at once (and is not used).
+            self._acc.clear()
+            self._finish("torque limit reached during the step test", exclude_sp=self._level_sp)
+            return self.seeker.step(sample, dt)
+        if self._t_in_level >= c.hold_s - 1e-9:
+            self._close_level()
+            reason = self._stop_reason()
+            if reason:
+                self._finish(reason)
+                return self.seeker.step(sample, dt)
+            self._level_sp += c.step_kg
+            self._t_in_level = 0.0
+        self._state = SeekerState(objective=j, t_avg=sample.torque)
+        return Setpoint(wob=self._level_sp, rpm=self._rpm, wob0=self._level_sp, rpm0=self._rpm)
+
+    # --- internals -----------------------------------------------------------------------------
+    def _close_level(self) -> None:
+        if self._acc:
+            w, j, t = (float(np.mean([a[i] for a in self._acc])) for i in range(3))
+            self.levels.append(Level(self._level_sp, w, j, t))
+        self._acc.clear()
+
+    def _stop_reason(self) -> str:
+        c = self.config
+        if not self.levels:
+            return "no valid samples in the first level"
+        sign = 1.0 if self._maximise else -1.0
+        best = max(self.levels, key=lambda lv: sign * lv.objective)
+        if best is not self.levels[-1]:
+            return "objective fell: optimum passed"
+        if len(self.levels) >= c.max_levels:
+            return "level count"
+        nxt = self._level_sp + c.step_kg
+        if nxt > self._hi_kg + 1e-9:
+            return "WOB limit"
+        if math.isfinite(self._torque_limit_nm) and self._projected_torque_nm(nxt) >= (
+            c.torque_fraction * self._torque_limit_nm
+        ):
+            return "torque projected over the limit"
+        return ""
+
+    def _projected_torque_nm(self, wob_kg: float) -> float:
+        last = self.levels[-1]
+        if len(self.levels) >= 2:
+            prev = self.levels[-2]
+            dw = last.wob_kg - prev.wob_kg
+            slope = (last.torque_nm - prev.torque_nm) / dw if abs(dw) > 1e-9 else 0.0
+        else:
+            slope = last.torque_nm / last.wob_kg if last.wob_kg > 0 else 0.0
+        return last.torque_nm + max(slope, 0.0) * (wob_kg - last.wob_kg)
+
+    def _finish(self, reason: str, exclude_sp: float | None = None) -> None:
+        levels = [lv for lv in self.levels if lv.wob_sp_kg != exclude_sp]
+        self.stop_reason = reason
+        self.start_wob_kg = float(self.seeker.wob0)
+        if levels:
+            # Fit on the levels' setpoints (what the seeker will command); the measured means
+            # differ from them only by the autodriller's offset.
+            fitted = quadratic_optimum([lv.wob_sp_kg for lv in levels], [lv.objective for lv in levels],
+                                       self._maximise, self._lo_kg, self._hi_kg)
+            if exclude_sp is not None:
+                fitted = min(fitted, max(lv.wob_sp_kg for lv in levels))
+        else:
+            fitted = min(max(self.start_wob_kg, self._lo_kg), self._hi_kg)
+        self.fitted_wob_kg = fitted
+        self.seeker.reset(wob0=fitted)
+
+
+def _amplitude(seeker: object) -> float:
+    cfg = seeker.config  # type: ignore[attr-defined]
+    return float(getattr(cfg, "amplitude_kg", getattr(cfg, "amplitude_wob_kg", 0.0)))
