@@ -87,6 +87,7 @@ class LoadcellConfig:
 
     tare_kg: float = 30.0  # initial tare: guide frame + top drive (30 kg on the simulated rig); see tare
     on_bottom_kg: float = 2.0  # filtered WOB above this means the bit is on bottom
+    max_tare_drift_kg: float = 3.0  # a tare never moves the zero further than this from tare_kg (gateway/tare.py)
     wob_filter_tau_s: float = 0.5  # low pass for wob_filt_kg (meas, safe stop, autodriller)
     torque_filter_tau_s: float = 0.5  # low pass on torque (torque limit)
 

@@ -34,6 +34,7 @@ from gateway.safety import (
     SafetySupervisor,
     TopdriveAction,
 )
+from gateway.tare import TareGuard, TareInputs
 
 logger = logging.getLogger(__name__)
 
@@ -78,6 +79,7 @@ class ControlCore:
         self.wob_filter = LowPass(cfg.loadcell.wob_filter_tau_s)
         self.torque_filter = LowPass(cfg.loadcell.torque_filter_tau_s)
         self.tare_kg = cfg.loadcell.tare_kg
+        self.tare_guard = TareGuard(cfg.loadcell)
         self.rig_time_s: float | None = None
         self.speed = 1.0
         self.link_up = True
@@ -152,6 +154,7 @@ class ControlCore:
         """After a link outage: nothing received before it counts as fresh."""
         self.signals.clear()
         self.rx_time_s.clear()
+        self.tare_guard.forget()
 
     def on_command(self, kind: CommandKind, data: bytes) -> Verdict:
         """Judge and apply one command; rejected ones are counted and logged, never acted on."""
@@ -243,6 +246,7 @@ class ControlCore:
         hookload = self.signals.get("LOADCELL", {}).get("hookload")
         if hookload is not None:
             self.wob_filter.step(hookload - self.tare_kg, dt)
+            self.tare_guard.on_sample(now, hookload)
         self.torque_filter.step(self.signals.get("TOPDRIVE_STATUS", {}).get("torque", 0.0), dt)
         previous_state = self.supervisor.state
         self.decision = self.supervisor.step(self._inputs(now))
@@ -320,12 +324,18 @@ class ControlCore:
         # limits.max_wob_kg bounds the WOB in every hoist mode, not only WOB setpoints: never lower
         # further while the WOB is at the limit (the raw value too: the filtered one lags a fast
         # build-up, e.g. a velocity-mode approach onto a bit already on bottom).
+        # Judged with the configured frame weight too (whichever tare shows more WOB): a tare can
+        # move the zero by max_tare_drift_kg, the limit on the true WOB does not move with it.
         hookload = self.signals.get("LOADCELL", {}).get("hookload")
-        raw_wob_kg = hookload - self.tare_kg if hookload is not None else 0.0
-        if v > 0 and max(raw_wob_kg, self.wob_filter.value or 0.0) >= lim.max_wob_kg:
+        lowest_tare_kg = min(self.tare_kg, self.cfg.loadcell.tare_kg)
+        raw_wob_kg = hookload - lowest_tare_kg if hookload is not None else 0.0
+        filt_wob_kg = (self.wob_filter.value or 0.0) + self.tare_kg - lowest_tare_kg
+        if v > 0 and max(raw_wob_kg, filt_wob_kg) >= lim.max_wob_kg:
             if dt_s > 0:
                 self.health.clamps["wob_limit"] += 1
             v = 0.0
+        if v > 0:
+            self.tare_guard.on_lowering(self.rig_time_s)
         return v
 
     def _ramp_rpm(self, action: TopdriveAction, dt_s: float) -> None:
@@ -352,19 +362,40 @@ class ControlCore:
         return meas
 
     def tare(self) -> dict[str, Any]:
-        """Re-zero the load cell if off bottom; reply map for the ``tare`` queryable."""
-        load_age = self.frame_age_s("LOADCELL")
-        hookload = self.signals.get("LOADCELL", {}).get("hookload")
-        if hookload is None or load_age is None or load_age > self.cfg.timeouts.status_timeout_s:
-            return {"ok": False, "error": "no fresh LOADCELL frame", "tare_kg": self.tare_kg}
-        if self.on_bottom or (self.hoist_cmd is not None and self.hoist_cmd.mode is HoistMode.WOB):
-            return {"ok": False, "error": "on bottom: lift off before taring", "tare_kg": self.tare_kg}
+        """Re-zero the load cell if the bit hangs free and still; reply map for the ``tare`` queryable.
+
+        The rules are :class:`gateway.tare.TareGuard`'s; a refusal is counted by reason.
+        """
+        limit = self.cfg.timeouts.status_timeout_s
+        load_age, hoist_age = self.frame_age_s("LOADCELL"), self.frame_age_s("HOIST_STATUS")
+        load = self.signals.get("LOADCELL", {})
+        hoist = self.signals.get("HOIST_STATUS", {})
+        filtered_wob = self.wob_filter.value
+        cmd = self.hoist_cmd if self.supervisor.state is GatewayState.ACTIVE else None
+        lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
+                                        (cmd.mode is HoistMode.VELOCITY and (cmd.velocity_m_s or 0.0) > 0.0))
+        inputs = TareInputs(
+            now_s=self.rig_time_s if self.rig_time_s is not None else 0.0,
+            loadcell_fresh=load_age is not None and load_age <= limit and "hookload" in load,
+            hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
+            overload=bool(load.get("overload", 0)),
+            filtered_hookload_kg=None if filtered_wob is None else filtered_wob + self.tare_kg,
+            filtered_wob_kg=filtered_wob or 0.0,
+            hoist_velocity_m_s=float(hoist.get("velocity", 0.0)),
+            lowering_commanded=lowering,
+        )
+        refusal, message = self.tare_guard.judge(inputs)
+        if refusal is not None:
+            self.health.tare_refused[str(refusal)] += 1
+            logger.warning("tare refused (%s): %s", refusal, message)
+            return {"ok": False, "error": f"{refusal}: {message}", "reason": str(refusal), "tare_kg": self.tare_kg}
         old = self.tare_kg
         # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
         # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
         # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
-        filtered_wob = self.wob_filter.value
-        self.tare_kg = old + filtered_wob if filtered_wob is not None else hookload
-        self.wob_filter.reset((self.wob_filter.value or 0.0) - (self.tare_kg - old))
+        assert inputs.filtered_hookload_kg is not None  # judged above
+        self.tare_kg = self.tare_guard.clamp(inputs.filtered_hookload_kg)
+        self.wob_filter.reset((filtered_wob or 0.0) - (self.tare_kg - old))
+        self.health.tares += 1
         logger.warning("tare %.3f kg -> %.3f kg", old, self.tare_kg)
         return {"ok": True, "tare_kg": self.tare_kg, "previous_tare_kg": old, "t": self.rig_time_s}

@@ -63,6 +63,8 @@ class Health:
     frames_missed: int = 0  # counter jumps: frames lost on the bus
     error_frames: int = 0
     bus_errors: Counter[str] = field(default_factory=Counter)  # recv / send failures
+    tares: int = 0  # accepted tares
+    tare_refused: Counter[str] = field(default_factory=Counter)  # by gateway.tare.TareRefusal
     interlock_clamps: int = 0  # hoist velocity zeroed at a travel limit
     reconnects: int = 0
     cycles: int = 0
@@ -103,6 +105,8 @@ class Health:
             "bus_errors": dict(self.bus_errors),
             "bus_errors_total": sum(self.bus_errors.values()),
             "interlock_clamps": self.interlock_clamps,
+            "tares": self.tares,
+            "tare_refused": dict(self.tare_refused),
             "reconnects": self.reconnects,
             "cycles": self.cycles,
         }
