@@ -96,6 +96,9 @@ class TareGuard:
             return TareRefusal.NO_HOIST_STATUS, "no fresh HOIST_STATUS frame: cannot tell whether the hoist is stopped"
         if inp.overload:
             return TareRefusal.OVERLOAD, "the load cell reports overload"
+        if inp.filtered_wob_kg > cfg.on_bottom_kg:
+            return TareRefusal.ON_BOTTOM, (f"on bottom (filtered WOB {inp.filtered_wob_kg:.2f} kg): "
+                                           "lift off before taring")
         raw = self.raw_mean_kg()
         for what, value in (("filtered", inp.filtered_hookload_kg), (f"raw ({self.WINDOW_S:g} s mean)", raw)):
             if value is None or abs(value - cfg.tare_kg) > band:
@@ -103,9 +106,6 @@ class TareGuard:
                 return TareRefusal.HOOKLOAD_BAND, (
                     f"{what} hook load {shown} is not within loadcell.max_tare_drift_kg ({band:g} kg) of the frame "
                     f"weight loadcell.tare_kg ({cfg.tare_kg:g} kg): the bit is not hanging free")
-        if inp.filtered_wob_kg > cfg.on_bottom_kg:
-            return TareRefusal.ON_BOTTOM, (f"on bottom (filtered WOB {inp.filtered_wob_kg:.2f} kg): "
-                                           "lift off before taring")
         if abs(inp.hoist_velocity_m_s) > self.STOPPED_M_S:
             return TareRefusal.HOIST_MOVING, f"the hoist is moving ({inp.hoist_velocity_m_s * 1000:.2f} mm/s)"
         if inp.lowering_commanded:
