@@ -1,6 +1,8 @@
-"""The gateway's published maps: ``state/gateway`` and ``config/gateway`` (field names are contract).
+"""The gateway's published reports: ``state/gateway`` and ``config/gateway``.
 
-Built from the gateway's parts; no I/O here. ``docs/gateway.md`` documents every field.
+Built from the gateway's parts as the contract's typed classes
+(:class:`~gateway.contract.reports.GatewayStatus`, :class:`~gateway.contract.reports.GatewayConfigReport`);
+no I/O here. ``docs/gateway.md`` documents every field.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import zenoh
 
 from gateway import __version__
 from gateway.contract.keys import CONTRACT_VERSION
+from gateway.contract.reports import CanStatus, GatewayConfigReport, GatewayStatus, WatchdogStatus
 from gateway.contract.states import GatewayState
 from gateway.control import WATCHED_FRAMES
 
@@ -26,17 +29,17 @@ REPORTED_AGES = (*WATCHED_FRAMES, "RIG_CLOCK", "INTERLOCKS")
 
 def config_report(gw: Gateway) -> dict[str, Any]:
     """``config/gateway``: versions, DBC hash and the whole rig config."""
-    return {
-        "rig_id": gw.cfg.rig_id,
-        "contract_version": CONTRACT_VERSION,
-        "gateway_version": __version__,
-        "zenoh_version": getattr(zenoh, "__version__", ""),
-        "python_can_version": can.__version__,
-        "dbc_sha256": gw.codec.dbc_sha256,
-        "dbc_file": gw.codec.dbc_path.name,
-        "bus": gw.bus_description,
-        **gw.cfg.as_dict(),
-    }
+    return GatewayConfigReport(
+        rig_id=gw.cfg.rig_id,
+        contract_version=CONTRACT_VERSION,
+        gateway_version=__version__,
+        zenoh_version=str(getattr(zenoh, "__version__", "")),
+        python_can_version=str(can.__version__),
+        dbc_sha256=gw.codec.dbc_sha256,
+        dbc_file=gw.codec.dbc_path.name,
+        bus=gw.bus_description,
+        extra={k: v for k, v in gw.cfg.as_dict().items() if k != "rig_id"},
+    ).to_map()
 
 
 def state_report(gw: Gateway, seq: int) -> dict[str, Any]:
@@ -46,28 +49,27 @@ def state_report(gw: Gateway, seq: int) -> dict[str, Any]:
     if core.hoist_cmd_time_s is not None and core.rig_time_s is not None:
         age = core.rig_time_s - core.hoist_cmd_time_s
     cmd = core.hoist_cmd
-    return {
-        "t": core.rig_time_s if core.rig_time_s is not None else 0.0,
-        "seq": seq,
-        "wall_t": time.time(),
-        "state": str(d.state),
-        "phase": str(d.phase),
-        "reasons": list(d.reasons),
-        "watchdog": {"hoist_cmd_age_s": age, "timeout_s": gw.cfg.timeouts.watchdog_s,
-                     "tripped": "watchdog" in d.reasons},
-        "can": {"link_up": core.link_up, "channel": gw.link.channel_info or gw.bus_description,
-                "clock_source": gw.clock.source.value, "backoff_s": gw.link.backoff_s,
-                "reconnects": gw.health.reconnects, "open_failures": gw.link.open_failures},
-        "can_outages": gw.health.outages_snapshot(),
-        "frame_ages_s": {name: core.frame_age_s(name) for name in REPORTED_AGES},
-        "counters": {**gw.health.snapshot(), "dropped_events": gw.dropped_events,
-                     "counter_resyncs": gw.rx.resyncs},
-        "hoist_mode": str(cmd.mode) if cmd is not None and d.state is GatewayState.ACTIVE else "",
-        "wob_setpoint_kg": cmd.wob_kg if cmd is not None and cmd.wob_kg is not None else 0.0,
-        "hoist_cmd_m_s": core.velocity_out_m_s,
-        "rpm_setpoint": core.rpm_target,
-        "rpm_cmd": core.rpm_out,
-        "tare_kg": core.tare_kg,
-        "speed": core.speed,
-        "autodriller": asdict(core.autodriller.components),
-    }
+    return GatewayStatus(
+        t=core.rig_time_s if core.rig_time_s is not None else 0.0,
+        seq=seq,
+        wall_t=time.time(),
+        state=str(d.state),
+        phase=str(d.phase),
+        reasons=list(d.reasons),
+        watchdog=WatchdogStatus(hoist_cmd_age_s=age, timeout_s=gw.cfg.timeouts.watchdog_s,
+                                tripped="watchdog" in d.reasons),
+        can=CanStatus(link_up=core.link_up, channel=gw.link.channel_info or gw.bus_description,
+                      clock_source=gw.clock.source.value, backoff_s=gw.link.backoff_s,
+                      reconnects=gw.health.reconnects, open_failures=gw.link.open_failures),
+        can_outages=gw.health.outages_snapshot(),
+        frame_ages_s={name: core.frame_age_s(name) for name in REPORTED_AGES},
+        counters={**gw.health.snapshot(), "dropped_events": gw.dropped_events, "counter_resyncs": gw.rx.resyncs},
+        hoist_mode=str(cmd.mode) if cmd is not None and d.state is GatewayState.ACTIVE else "",
+        wob_setpoint_kg=cmd.wob_kg if cmd is not None and cmd.wob_kg is not None else 0.0,
+        hoist_cmd_m_s=core.velocity_out_m_s,
+        rpm_setpoint=core.rpm_target,
+        rpm_cmd=core.rpm_out,
+        tare_kg=core.tare_kg,
+        speed=core.speed,
+        autodriller=asdict(core.autodriller.components),
+    ).to_map()
