@@ -31,6 +31,7 @@ from gateway.contract.errors import ConfigError
 from gateway.contract.keys import RigKeys, validate_rig_id
 from simrig.bench_procs import ProcessSet
 from simrig.bench_summary import format_summary, summarize, write_summary
+from simrig.faults import FaultSchedule, add_fault_argument
 from simrig.labconfig import LabRigConfig
 
 logger = logging.getLogger(__name__)
@@ -60,6 +61,7 @@ class BenchOptions:
     seed: int = 0
     can: str = "auto"  # auto | vcan | remote
     extra_controller_args: list[str] = field(default_factory=list)
+    faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
 
 
 def vcan_available(name: str = VCAN) -> bool:
@@ -151,7 +153,7 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
     return {
         "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
                             "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
-                            "--duration", rig_s),
+                            "--duration", rig_s, *(f"--fault={spec}" for spec in opts.faults)),
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, "--rig-id", opts.rig_id,
                              "--config", str(run_dir / "gateway.toml"), "--duration", wall_s),
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep,
@@ -254,6 +256,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=d.seed, help="sensor-noise seed of the simrig (default 0)")
     p.add_argument("--can", choices=("auto", "vcan", "remote"), default=d.can,
                    help="CAN transport: auto (vcan0 if present, else python-can-remote), vcan, remote")
+    add_fault_argument(p)
     p.set_defaults(func=bench_command)
     return p
 
@@ -266,7 +269,8 @@ def bench_command(ns: argparse.Namespace) -> int:
     opts = BenchOptions(formation=ns.formation, founder=ns.founder, torque_limit_nm=ns.torque_limit,
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=ns.endpoint, rig_id=ns.rig_id,
-                        seed=ns.seed, can=ns.can)
+                        seed=ns.seed, can=ns.can, faults=list(ns.fault))
+    FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:

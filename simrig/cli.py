@@ -23,6 +23,7 @@ from gateway.contract.errors import ConfigError
 from simrig.bench import add_bench_parser
 from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
 from simrig.demo import drill_off, format_table
+from simrig.faults import FaultSchedule, add_fault_argument
 from simrig.formations import FORMATIONS, by_name
 from simrig.founder import founder_rop
 from simrig.node import SimRigNode
@@ -71,6 +72,7 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
                         help="rig time per wall time (default 1; larger runs faster, flat out if the "
                              "machine cannot keep up); carried in RIG_CLOCK")
     _add_rig_arguments(parser)
+    add_fault_argument(parser)
     parser.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS",
                         help="stop after this much rig time (default: run until Ctrl-C / SIGTERM). "
                              "SIGUSR1 presses the rig's e-stop, SIGUSR2 releases it")
@@ -123,6 +125,7 @@ def run_command(ns: argparse.Namespace) -> int:
     bus_options = {"interface", "channel"} & set(vars(ns))
     if ns.serve_can is not None and bus_options:
         raise ConfigError("--serve-can hosts its own virtual bus; do not combine it with --interface/--channel")
+    faults = FaultSchedule.parse(ns.fault)  # a bad spec is a one-line error before anything starts
     rig = make_rig(ns.formation, ns.founder, ns.seed)
     server = None
     if ns.serve_can is not None:
@@ -140,7 +143,7 @@ def run_command(ns: argparse.Namespace) -> int:
             raise ConfigError(f"Cannot open the CAN bus ({type(cause).__name__}: {cause}); give "
                               "--interface/--channel (or a python-can config file) or --serve-can HOST:PORT") from e
     stop = threading.Event()
-    node = SimRigNode(bus, rig, speed=ns.speed)
+    node = SimRigNode(bus, rig, speed=ns.speed, faults=faults)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         # the rig's e-stop button: SIGUSR1 presses it, SIGUSR2 releases it (drives then need a reset)

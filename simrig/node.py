@@ -16,6 +16,10 @@ Behaviour a gateway can rely on (rig.dbc documents it):
   ``comm_timeout`` latches, already in the status frames stamped 100 ms after the last command
   (state FAULT) until a reset. The watchdog re-arms with the next
   valid frame.
+* RIG_CLOCK ``time`` wraps modulo its 32-bit range (2^32 ms, :mod:`gateway.contract.rigclock`)
+  instead of saturating at the DBC maximum.
+* ``faults`` (:class:`~simrig.faults.FaultSchedule`, ``--fault KIND@T``) break the rig on a
+  schedule of its own rig time: a lying or silent clock, silent frames, e-stop, overload, drive faults.
 * Frames that fail the codec (unknown id, DLC, CRC, range, replayed counter) are counted by
   kind in :attr:`counters` and ignored. A lost link (python-can-remote server gone) is logged
   and counted; the physics keeps running and the watchdogs stop the drives.
@@ -33,6 +37,8 @@ import can
 
 from gateway.contract.codec import CounterTracker, DecodedFrame, RigCodec, TxCounter
 from gateway.contract.errors import ConfigError, FrameError, LinkError
+from gateway.contract.rigclock import wrap_time_s
+from simrig.faults import FaultAction, FaultSchedule
 from simrig.plant import LabRig
 
 try:  # python-can-remote raises its own exceptions when the websocket dies
@@ -95,11 +101,13 @@ class SimRigNode:
     COMMANDS = ("HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD")
     STATUS = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL", "PUMP_STATUS")
 
-    def __init__(self, bus: can.BusABC, rig: LabRig, codec: RigCodec | None = None, speed: float = 1.0) -> None:
+    def __init__(self, bus: can.BusABC, rig: LabRig, codec: RigCodec | None = None, speed: float = 1.0,
+                 faults: FaultSchedule | None = None) -> None:
         if not speed > 0.0:
             raise ConfigError(f"speed must be > 0, got {speed}")
         self.bus = bus
         self.rig = rig
+        self.faults = faults if faults is not None else FaultSchedule()
         self.codec = codec if codec is not None else RigCodec()
         self.speed = float(speed)
         self.counters = NodeCounters()
@@ -140,6 +148,8 @@ class SimRigNode:
         t = self.rig.t_s
         self._receive(t)
         self._watchdogs(t)
+        if self.faults:
+            self._apply_faults(t)
         self.rig.step(self.STEP_S)
         self._transmit()
         self.steps += 1
@@ -220,14 +230,30 @@ class SimRigNode:
             self._last_cmd_t[name] = None  # re-armed by the next valid frame
             self._tracker.reset(self.codec.frame_id(name))  # a restarted master may restart its counter
 
+    def _apply_faults(self, t: float) -> None:
+        """Scheduled faults (``--fault``) that begin or end in this step: e-stop, drive faults."""
+        for line in self.faults.changes(t, t + self.STEP_S):
+            logger.warning("%s (rig step %.3f-%.3f s)", line, t, t + self.STEP_S)
+        for action in self.faults.events(t, t + self.STEP_S):
+            if action is FaultAction.PRESS_ESTOP:
+                self.press_estop()
+            elif action is FaultAction.RELEASE_ESTOP:
+                self.release_estop()
+            else:
+                self.rig.trip_drive_fault(hoist=action is FaultAction.HOIST_DRIVE_FAULT,
+                                          topdrive=action is FaultAction.TOPDRIVE_DRIVE_FAULT)
+
     # --- transmit ----------------------------------------------------------------------------
     def _transmit(self) -> None:
         s = self.rig.state
         n = self.steps
         frames: list[tuple[str, dict[str, float]]] = []
         due = self._cycle_steps
+        faults = self.faults
         if n % due["RIG_CLOCK"] == 0:
-            frames.append(("RIG_CLOCK", {"time": s.t_s, "speed": self.speed}))
+            # RIG_CLOCK time wraps modulo its 32-bit range instead of saturating (consumers unwrap).
+            frames.append(("RIG_CLOCK", {"time": wrap_time_s(faults.clock_time(s.t_s)),
+                                         "speed": faults.clock_speed(s.t_s, self.speed)}))
         if n % due["INTERLOCKS"] == 0:
             frames.append(("INTERLOCKS", {"upper_limit": s.upper_limit, "lower_limit": s.lower_limit,
                                           "estop": s.estop, "target_depth": s.target_depth}))
@@ -238,11 +264,14 @@ class SimRigNode:
             frames.append(("TOPDRIVE_STATUS", {"rpm": s.rpm, "torque": s.torque_nm,
                                                "state": int(s.topdrive_state), "fault": int(s.topdrive_fault)}))
         if n % due["LOADCELL"] == 0:
-            frames.append(("LOADCELL", {"hookload": s.hookload_kg, "overload": s.overload}))
+            frames.append(("LOADCELL", {"hookload": s.hookload_kg,
+                                        "overload": s.overload or faults.overload(s.t_s)}))
         if n % due["PUMP_STATUS"] == 0:
             frames.append(("PUMP_STATUS", {"flow": s.flow_lpm, "pressure": s.pressure_bar,
                                            "state": int(s.pump_state)}))
         for name, signals in frames:
+            if faults and faults.silenced(name, s.t_s):
+                continue
             self._send(name, signals, s.t_s)
 
     def _send(self, name: str, signals: dict[str, float], t: float) -> None:

@@ -130,6 +130,13 @@ class LabRig:
         if topdrive:
             self._td_latched |= TopdriveFault.COMM_TIMEOUT
 
+    def trip_drive_fault(self, hoist: bool = False, topdrive: bool = False) -> None:
+        """Latch the drive_fault bit (the drive itself failed; state FAULT until a reset)."""
+        if hoist:
+            self._hoist_latched |= HoistFault.DRIVE_FAULT
+        if topdrive:
+            self._td_latched |= TopdriveFault.DRIVE_FAULT
+
     def reset_hoist(self) -> None:
         """Clear the hoist's latched faults, and its e-stop latch if the e-stop is released."""
         self._hoist_latched = 0
