@@ -25,7 +25,7 @@ from controller.runconfig import (
     build_program,
     load_config,
 )
-from gateway.contract.cli_options import add_zenoh_arguments, make_config
+from gateway.contract.cli_options import add_zenoh_arguments, make_config, positive_float, resolve_config_file
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import RigKeys
 
@@ -53,7 +53,8 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="torque limit for the constraint handling, N.m (default: none / the preset's)")
     p.add_argument("--target-depth", type=float, default=None, metavar="M",
                    help="stop at this depth below the tag point, m")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="leave after this many wall seconds")
+    p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                   help="leave after this many seconds of wall-clock time (the program is asked to finish)")
     p.add_argument("--exit-when-done", action="store_true",
                    help="leave once the program is DONE (or halted with every resume used)")
     p.add_argument("--max-resumes", type=int, default=None, metavar="N",
@@ -89,7 +90,7 @@ def zenoh_config(args: argparse.Namespace, cfg: ControllerConfig) -> zenoh.Confi
     z = cfg.zenoh
     connect = args.connect or z.connect
     listen = args.listen or z.listen
-    config_file = args.zenoh_config or z.config_file
+    config_file = resolve_config_file(args.zenoh_config, z.config_file)
     # A Zenoh config file names its own endpoints (the secure deploy configs do): the default
     # endpoint applies only when nothing at all says where the gateway is.
     if not connect and not listen and not config_file:
@@ -100,7 +101,7 @@ def zenoh_config(args: argparse.Namespace, cfg: ControllerConfig) -> zenoh.Confi
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run the controller until DONE (with ``--exit-when-done``), ``--duration`` or a signal."""
+    """Run the controller until DONE (with ``--exit-when-done``), ``--wall-duration`` or a signal."""
     cfg = config_from_args(args)
     program = build_program(cfg)
     with zenoh.open(zenoh_config(args, cfg)) as session:
@@ -110,7 +111,7 @@ def run_command(args: argparse.Namespace) -> int:
                               static_state=static_state(cfg))
         restore = _install_stop_handlers(loop.stop_event)
         try:
-            status = loop.run(duration_s=args.duration)
+            status = loop.run(duration_s=args.wall_duration)
         finally:
             restore()
     logger.warning("controller finished in %s (%s), WOB0 %.2f kg, halts %d", status.phase.name, status.reason,

@@ -21,11 +21,20 @@ from types import FrameType
 
 import can
 import zenoh
-from can.cli import add_bus_arguments, create_bus_from_namespace
+from can.cli import create_bus_from_namespace
 
 from gateway.config import GatewayConfig, load_config
-from gateway.contract.cli_options import add_zenoh_arguments, config_from_namespace
-from gateway.contract.errors import ConfigError, LinkError, RigbusError
+from gateway.contract.cli_main import CliParser, run_main
+from gateway.contract.cli_options import (
+    add_can_arguments,
+    add_zenoh_arguments,
+    bus_absent,
+    bus_description,
+    bus_open_error_text,
+    config_from_namespace,
+    positive_float,
+)
+from gateway.contract.errors import ConfigError, LinkError
 from gateway.contract.keys import validate_rig_id
 from gateway.latch import default_latch_path
 
@@ -35,16 +44,10 @@ logger = logging.getLogger(__name__)
 SWITCH_INTERVAL_S = 1e-4
 
 
-def _add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
-
-
 def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     parser = subparsers.add_parser("run", help="bridge a rig's CAN bus to Zenoh",
                                    description="Run the gateway: the rig's single door between Zenoh and CAN.")
-    _add_common(parser)
-    add_bus_arguments(parser, group_title="CAN bus (python-can)")
+    add_can_arguments(parser)
     add_zenoh_arguments(parser)
     parser.add_argument("--rig-id", default=None, help="rig id in the key space rig/<rig_id>/... "
                                                        "(default: the config file's, else sim0)")
@@ -55,8 +58,11 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
     parser.add_argument("--latch-file", metavar="FILE", default=None,
                         help="persist the e-stop latch here so it survives a restart (default: "
                              "$STATE_DIRECTORY/gateway-<rig_id>.estop under systemd, else not persisted)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="stop after this many wall seconds (default: run until SIGINT/SIGTERM)")
+    parser.add_argument("--duration", type=positive_float, default=None, metavar="RIG_S",
+                        help="stop after this many seconds of rig time (RIG_CLOCK; default: run until "
+                             "SIGINT/SIGTERM)")
+    parser.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                        help="stop after this many seconds of wall-clock time (a bound for scripts)")
     parser.set_defaults(func=cmd_run)
 
 
@@ -65,22 +71,16 @@ def add_bench_parser(subparsers: argparse._SubParsersAction) -> None:  # type: i
 
     parser = subparsers.add_parser("bench", help="latency and throughput benchmark of the gateway",
                                    description=bench.__doc__)
-    _add_common(parser)
     bench.add_arguments(parser)
     parser.set_defaults(func=cmd_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gateway", description=__doc__.splitlines()[0])
+    parser = CliParser(prog="gateway", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True)
     add_run_parser(subparsers)
     add_bench_parser(subparsers)
     return parser
-
-
-def configure_logging(args: argparse.Namespace) -> None:
-    level = logging.DEBUG if args.debug or args.verbose >= 2 else logging.INFO if args.verbose else logging.WARNING
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
 
 def gateway_config(args: argparse.Namespace) -> GatewayConfig:
@@ -93,22 +93,13 @@ def gateway_config(args: argparse.Namespace) -> GatewayConfig:
 def cmd_run(args: argparse.Namespace) -> int:
     from gateway.bridge import Gateway
 
-    if args.interface == "udp_multicast":
+    if getattr(args, "interface", None) == "udp_multicast":
         raise ConfigError("the udp_multicast interface is not allowed: rigbus CAN stays on loopback or real CAN")
     cfg = gateway_config(args)
     zconf = config_from_namespace(args)
-    description = f"{args.interface or 'default'}:{args.channel or ''}"
-
-    def bus_factory() -> can.BusABC:
-        # python-can wraps a failed open (e.g. the python-can-remote server is down) in an
-        # argparse.ArgumentError; CanLink retries LinkErrors, anything else would kill its thread.
-        try:
-            return create_bus_from_namespace(args)
-        except argparse.ArgumentError as e:
-            cause = e.__cause__ or e
-            raise LinkError(f"cannot open CAN bus {description}: {type(cause).__name__}: {cause}") from e
-
+    description = bus_description(args)
     stop = threading.Event()
+    bus = BusOpener(args, description, stop)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         logger.warning("signal %d: stopping", signum)
@@ -119,22 +110,70 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Three threads share the GIL (CAN reader, Zenoh callbacks, control loop): a short switch
     # interval lets the control thread run within ~0.1 ms of an event instead of up to 5 ms.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    deadline = None if args.duration is None else time.monotonic() + args.duration
+    wall_deadline = None if args.wall_duration is None else time.monotonic() + args.wall_duration
     with zenoh.open(zconf) as session:
         latch = args.latch_file or default_latch_path(cfg.rig_id)
-        gateway = Gateway(cfg, session, bus_factory, record_path=args.record, bus_description=description,
+        gateway = Gateway(cfg, session, bus.open, record_path=args.record, bus_description=description,
                           latch_path=latch)
         gateway.start()
+        rig_start_s: float | None = None
         try:
             while not stop.is_set():
-                timeout = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
+                # Short waits while a rig-time bound is set: rig time may run many times faster.
+                timeout = 0.5 if args.duration is None else 0.02
+                if wall_deadline is not None:
+                    timeout = min(timeout, wall_deadline - time.monotonic())
                 if timeout <= 0:
                     break
                 stop.wait(timeout)
                 gateway.check()
+                rig_s = gateway.core.rig_time_s
+                if rig_s is not None:
+                    rig_start_s = rig_s if rig_start_s is None else rig_start_s
+                    if args.duration is not None and rig_s - rig_start_s >= args.duration:
+                        break
         finally:
             gateway.stop()
+    bus.check()
     return 0
+
+
+class BusOpener:
+    """The gateway's bus factory: python-can's bus from the options, with the CLI's failure rules.
+
+    An interface that does not exist (no ``can0``, no kernel CAN) stops the gateway at once; any
+    other failure is a :class:`LinkError` the CAN link retries. :meth:`check` at the end of the run
+    fails if the bus never opened, so a gateway that bridged nothing does not exit 0.
+    """
+
+    def __init__(self, ns: argparse.Namespace, description: str, stop: threading.Event) -> None:
+        self._ns = ns
+        self._description = description
+        self._stop = stop
+        self.opened = False
+        self.last_error: str | None = None
+        self.fatal: str | None = None
+
+    def open(self) -> can.BusABC:
+        # python-can wraps a failed open (e.g. the python-can-remote server is down) in an
+        # argparse.ArgumentError; CanLink retries LinkErrors, anything else would kill its thread.
+        try:
+            bus = create_bus_from_namespace(self._ns)
+        except argparse.ArgumentError as e:
+            self.last_error = bus_open_error_text(e, self._description)
+            if bus_absent(e):
+                self.fatal = self.last_error
+                self._stop.set()
+            raise LinkError(self.last_error) from e
+        self.opened = True
+        return bus
+
+    def check(self) -> None:
+        """Raise :class:`LinkError` if the bus was absent or never opened during the run."""
+        if self.fatal is not None:
+            raise LinkError(f"{self.fatal} (is the interface up? see deploy/can/)")
+        if not self.opened:
+            raise LinkError(self.last_error or f"CAN bus {self._description} never opened")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -149,16 +188,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    configure_logging(args)
-    try:
-        return int(args.func(args))
-    except (RigbusError, OSError, can.CanError) as e:
-        if args.debug:
-            raise
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    return run_main(build_parser(), argv)
 
 
 if __name__ == "__main__":

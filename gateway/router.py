@@ -25,7 +25,8 @@ from types import FrameType
 
 import zenoh
 
-from gateway.contract.cli_options import add_zenoh_arguments, make_config
+from gateway.contract.cli_main import CliParser, run_main
+from gateway.contract.cli_options import add_zenoh_arguments, make_config, resolve_config_file, zenoh_error_text
 from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -96,8 +97,9 @@ class Router:
                 config_file=self.options.zenoh_config,
                 lease_ms=self.options.lease_ms,
             )
-        except (ValueError, OSError, zenoh.ZError) as e:
-            raise ConfigError(f"cannot build the router config from {self.options.zenoh_config!r}: {e}") from e
+        except zenoh.ZError as e:
+            raise ConfigError(f"cannot build the router config from {self.options.zenoh_config!r}: "
+                              f"{zenoh_error_text(e)}") from e
         return conf
 
     def stop(self) -> None:
@@ -113,7 +115,7 @@ class Router:
         try:
             session = zenoh.open(conf)
         except zenoh.ZError as e:
-            raise ConfigError(f"cannot open the router session: {e}") from e
+            raise ConfigError(f"cannot open the router session: {zenoh_error_text(e)}") from e
         try:
             listen = conf.get_json("listen/endpoints")
             logger.info("router %s ready, listening on %s", session.info.zid(), listen)
@@ -147,41 +149,33 @@ class Router:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m gateway.router", description=__doc__.splitlines()[0])
+    parser = CliParser(prog="python -m gateway.router", description=__doc__.splitlines()[0],
+                       epilog="rigbus logs at INFO by default (--log-level); zenoh's own (Rust) log follows "
+                              "RUST_LOG, e.g. RUST_LOG=zenoh::net::routing::interceptor=debug")
     add_zenoh_arguments(parser)
-    parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-                        help="rigbus log level; zenoh's own (Rust) log follows RUST_LOG, e.g. "
-                             "RUST_LOG=zenoh::net::routing::interceptor=debug")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+def run_router(args: argparse.Namespace) -> int:
+    """Route until a signal; 1 if the session did not close in time."""
     # Zenoh's Rust log goes to stderr (the journal under systemd); warnings by default.
     zenoh.try_init_log_from_env()
     if args.mode not in (None, "router"):
-        sys.stderr.write(f"error: the router runs in mode router, not {args.mode}\n")
-        return 2
+        raise ConfigError(f"the router runs in mode router, not {args.mode}")
     if args.multicast_scouting:
-        sys.stderr.write("error: the rig router never enables multicast scouting\n")
-        return 2
-    router = Router(RouterOptions(args.zenoh_config, args.listen, args.connect, args.lease_ms))
+        raise ConfigError("the rig router never enables multicast scouting")
+    router = Router(RouterOptions(resolve_config_file(args.zenoh_config), args.listen, args.connect, args.lease_ms))
     signal.signal(signal.SIGTERM, router.on_signal)
     signal.signal(signal.SIGINT, router.on_signal)
-    try:
-        closed = router.run()
-    except ConfigError as e:
-        if args.debug:
-            raise
-        sys.stderr.write(f"error: {e}\n")
-        return 1
-    if not closed:
+    if not router.run():
         # The close thread is still inside zenoh: leave without waiting for it at exit.
         logging.shutdown()
         os._exit(1)
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main(build_parser(), argv, default_log_level="INFO", func=run_router)
 
 
 if __name__ == "__main__":

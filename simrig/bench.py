@@ -27,6 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
 
+from gateway.contract.cli_options import add_zenoh_arguments, child_zenoh_args, positive_float
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import RigKeys, validate_rig_id
 from simrig.bench_procs import ProcessSet
@@ -62,6 +63,8 @@ class BenchOptions:
     can: str = "auto"  # auto | vcan | remote
     extra_controller_args: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
+    #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
+    zenoh_args: list[str] = field(default_factory=list)
 
 
 def vcan_available(name: str = VCAN) -> bool:
@@ -145,7 +148,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
     # Each child also gets its own time bound, so none outlives a bench that was SIGKILLed.
     wall_s = f"{opts.duration_s / opts.speed + ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S:.0f}"
     rig_s = f"{opts.duration_s + opts.speed * (ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S):.0f}"
-    ctl = ["run", "-e", ep, "--rig-id", opts.rig_id, "--exit-when-done", "--duration", wall_s,
+    zargs = opts.zenoh_args
+    ctl = ["run", "-e", ep, *zargs, "--rig-id", opts.rig_id, "--exit-when-done", "--wall-duration", wall_s,
            "--max-resumes", str(BENCH_MAX_RESUMES), "--seeker", opts.seeker,
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
     if opts.torque_limit_nm is not None:
@@ -154,10 +158,10 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
                             "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
                             "--duration", rig_s, *(f"--fault={spec}" for spec in opts.faults)),
-        "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, "--rig-id", opts.rig_id,
-                             "--config", str(run_dir / "gateway.toml"), "--duration", wall_s),
-        "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep,
-                              "--out", str(run_dir / "recording.rbrec"), "--quiet", "--duration", wall_s),
+        "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
+                             "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s),
+        "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
+                              "--out", str(run_dir / "recording.rbrec"), "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
     }
 
@@ -245,13 +249,16 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seeker", choices=("wob", "wob_rpm"), default=d.seeker, help="WOB-only or WOB+RPM seeker")
     p.add_argument("--wob0", type=float, default=d.wob0_kg, metavar="KG", help="starting WOB0 (default 15 kg)")
     p.add_argument("--rpm", type=float, default=d.rpm, help="RPM / RPM0 (default 200)")
-    p.add_argument("--speed", type=float, default=d.speed, help="rig time per wall time (default 10)")
-    p.add_argument("--duration", type=float, default=d.duration_s, metavar="S",
-                   help=f"rig-time bound of the run (default {d.duration_s:g} s; target depth usually ends it)")
+    p.add_argument("--speed", type=positive_float, default=d.speed, help="rig time per wall time (default 10)")
+    p.add_argument("--duration", type=positive_float, default=d.duration_s, metavar="RIG_S",
+                   help=f"bound of the run in seconds of rig time (default {d.duration_s:g} s; the target depth "
+                        "usually ends it first)")
     p.add_argument("--target-depth", type=float, default=d.target_depth_m, metavar="M",
                    help="depth below the tag point at which drilling stops (default 0.5 m)")
     p.add_argument("--out", type=Path, default=d.out_dir, help="folder for run folders (default runs)")
-    p.add_argument("--endpoint", default=d.endpoint, help=f"gateway Zenoh endpoint (default {DEFAULT_ENDPOINT})")
+    add_zenoh_arguments(p)
+    # -l/--listen: where the bench's gateway listens (the others connect there); --endpoint is its old name.
+    p.add_argument("--endpoint", dest="listen", action="append", help=argparse.SUPPRESS)
     p.add_argument("--rig-id", default=d.rig_id, help="rig id (default sim0)")
     p.add_argument("--seed", type=int, default=d.seed, help="sensor-noise seed of the simrig (default 0)")
     p.add_argument("--can", choices=("auto", "vcan", "remote"), default=d.can,
@@ -266,10 +273,13 @@ def bench_command(ns: argparse.Namespace) -> int:
     import signal
     import sys
 
+    if len(ns.listen) > 1:
+        raise ConfigError("simrig bench: one -l/--listen endpoint (the gateway's), got " + ", ".join(ns.listen))
+    endpoint = ns.listen[0] if ns.listen else DEFAULT_ENDPOINT
     opts = BenchOptions(formation=ns.formation, founder=ns.founder, torque_limit_nm=ns.torque_limit,
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
-                        target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=ns.endpoint, rig_id=ns.rig_id,
-                        seed=ns.seed, can=ns.can, faults=list(ns.fault))
+                        target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
+                        seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns))
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     stop = threading.Event()
 

@@ -12,13 +12,14 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
-import sys
 import threading
 from collections.abc import Sequence
 
 import can
-from can.cli import add_bus_arguments, create_bus_from_namespace
+from can.cli import create_bus_from_namespace
 
+from gateway.contract.cli_main import CliParser, prepare_parser, run_main
+from gateway.contract.cli_options import add_can_arguments, bus_description, bus_open_error_text, positive_float
 from gateway.contract.errors import ConfigError
 from simrig.bench import add_bench_parser
 from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
@@ -30,21 +31,6 @@ from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 
 logger = logging.getLogger(__name__)
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0.0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
-
-
-def _add_common(parser: argparse.ArgumentParser, suppress: bool) -> None:
-    default = argparse.SUPPRESS if suppress else False
-    parser.add_argument("--debug", action="store_true", default=default,
-                        help="show tracebacks and debug logging")
-    parser.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS if suppress else 0,
-                        help="more logging (-v info, -vv debug)")
 
 
 def _add_rig_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,19 +48,18 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
         "run", help="run the simulated rig as a CAN node",
         description="Run the simulated Drillbotics lab rig as a CAN node speaking gateway/contract/rig.dbc: "
                     "50 Hz rig steps, measurement frames at their DBC cycle times, RIG_CLOCK every step.")
-    _add_common(parser, suppress=True)
-    add_bus_arguments(parser)
+    add_can_arguments(parser)
     parser.add_argument("--serve-can", metavar="HOST:PORT", default=None,
                         help="host a python-can-remote server on its own virtual bus (for machines without "
                              f"kernel CAN); HOST defaults to {DEFAULT_HOST}, PORT 0 picks a free port. "
                              "Prints the ws:// URL clients use with -i remote -c URL")
-    parser.add_argument("--speed", type=_positive_float, default=1.0,
+    parser.add_argument("--speed", type=positive_float, default=1.0,
                         help="rig time per wall time (default 1; larger runs faster, flat out if the "
                              "machine cannot keep up); carried in RIG_CLOCK")
     _add_rig_arguments(parser)
     add_fault_argument(parser)
-    parser.add_argument("--duration", type=_positive_float, default=None, metavar="SECONDS",
-                        help="stop after this much rig time (default: run until Ctrl-C / SIGTERM). "
+    parser.add_argument("--duration", type=positive_float, default=None, metavar="RIG_S",
+                        help="stop after this many seconds of rig time (default: run until Ctrl-C / SIGTERM). "
                              "SIGUSR1 presses the rig's e-stop, SIGUSR2 releases it")
     parser.set_defaults(func=run_command)
 
@@ -85,22 +70,20 @@ def add_demo_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ig
         description="Drill-off test on the simulated rig in this process: hold WOB steps with a PI "
                     "autodriller, measure ROP from the encoder, in concrete A with and without the "
                     "founder layer and in concrete B, until the top drive stalls.")
-    _add_common(parser, suppress=True)
-    parser.add_argument("--rpm", type=_positive_float, default=200.0, help="top-drive speed (default 200 rpm)")
-    parser.add_argument("--hold", type=_positive_float, default=20.0, metavar="SECONDS",
+    parser.add_argument("--rpm", type=positive_float, default=200.0, help="top-drive speed (default 200 rpm)")
+    parser.add_argument("--hold", type=positive_float, default=20.0, metavar="RIG_S",
                         help="rig time per WOB level (default 20 s; ROP from its second half)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     parser.set_defaults(func=demo_command)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="simrig", description="The simulated Drillbotics lab rig on a CAN bus.")
-    _add_common(parser, suppress=False)
+    parser = CliParser(prog="simrig", description="The simulated Drillbotics lab rig on a CAN bus.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_run_parser(subparsers)
     add_demo_parser(subparsers)
-    _add_common(add_bench_parser(subparsers), suppress=True)
-    return parser
+    add_bench_parser(subparsers)
+    return prepare_parser(parser)
 
 
 def make_rig(formation: str, founder: bool | None, seed: int) -> LabRig:
@@ -139,9 +122,8 @@ def run_command(ns: argparse.Namespace) -> int:
         try:
             bus = create_bus_from_namespace(ns)
         except argparse.ArgumentError as e:
-            cause = e.__cause__ or e
-            raise ConfigError(f"Cannot open the CAN bus ({type(cause).__name__}: {cause}); give "
-                              "--interface/--channel (or a python-can config file) or --serve-can HOST:PORT") from e
+            raise ConfigError(f"{bus_open_error_text(e, bus_description(ns))}; give --interface/--channel "
+                              "(or a python-can config file) or --serve-can HOST:PORT") from e
     stop = threading.Event()
     node = SimRigNode(bus, rig, speed=ns.speed, faults=faults)
     if threading.current_thread() is threading.main_thread():
@@ -180,14 +162,4 @@ def demo_command(ns: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    ns = parser.parse_args(argv)
-    level = logging.DEBUG if ns.debug or ns.verbose >= 2 else logging.INFO if ns.verbose == 1 else logging.WARNING
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    try:
-        return int(ns.func(ns))
-    except Exception as e:  # the CLI's edge: one line unless --debug
-        if ns.debug:
-            raise
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    return run_main(build_parser(), argv)

@@ -419,7 +419,7 @@ def start_controller(rig: SecureRig, identity: str) -> Proc:
     return Proc.start(f"controller[{identity}]", [
         sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id,
         "--zenoh-config", str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint,
-        "--duration", str(CONTROLLER_MOVE_TIMEOUT_S + 30),  # a bound even if the test dies
+        "--wall-duration", str(CONTROLLER_MOVE_TIMEOUT_S + 30),  # a bound even if the test dies
     ])
 
 
@@ -467,7 +467,7 @@ def test_e2e_telemetry_tools_record_with_the_telemetry_identity(live_rig: LiveRi
     rig = live_rig.rig
     done = subprocess.run(
         [sys.executable, "-m", "gateway.telemetry", "record", "--rig-id", rig.keys.rig_id,
-         "--zenoh-config", str(rig.configs / "telemetry.json5"), "--out", str(out), "--duration", "2"],
+         "--zenoh-config", str(rig.configs / "telemetry.json5"), "--out", str(out), "--wall-duration", "2"],
         cwd=REPO, capture_output=True, text=True, timeout=30,
     )
     assert done.returncode == 0, done.stderr[-2000:]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import can
 import pytest
 
+from gateway.contract.cli_main import log_level
 from gateway.contract.codec import RigCodec
 from simrig.cli import build_parser, main, make_rig
 
@@ -45,7 +47,7 @@ def test_errors_are_one_line_without_debug(capsys: pytest.CaptureFixture[str], m
     for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(var, raising=False)
     assert main(["run"]) == 1  # no bus given
-    assert capsys.readouterr().err.startswith("error: Cannot open the CAN bus")
+    assert capsys.readouterr().err.startswith("error: cannot open CAN bus")
     assert main(["run", "--serve-can", "127.0.0.1:0", "-i", "virtual"]) == 1
     assert "do not combine" in capsys.readouterr().err
     assert main(["run", "--serve-can", "127.0.0.1:notaport"]) == 1
@@ -85,4 +87,5 @@ def test_demo_prints_the_drill_off_table(capsys: pytest.CaptureFixture[str]) -> 
 
 def test_bench_subcommand_is_the_three_process_bench() -> None:
     ns = build_parser().parse_args(["bench", "--formation", "ab", "--speed", "20", "--debug"])
-    assert ns.func.__module__ == "simrig.bench" and ns.formation == "AB" and ns.speed == 20.0 and ns.debug
+    assert ns.func.__module__ == "simrig.bench" and ns.formation == "AB" and ns.speed == 20.0
+    assert log_level(ns) == logging.DEBUG

@@ -85,7 +85,7 @@ def peer(zenoh_config: Callable[..., zenoh.Config], zenoh_endpoint: str) -> Iter
 def spawn_recorder(endpoint: str, out: Path, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "gateway.telemetry", "record", "--out", str(out), "-e", endpoint, "--quiet",
-         "--duration", "60", *extra],
+         "--wall-duration", "60", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -96,7 +96,7 @@ def test_record_export_plot_info_in_process(peer, tmp_path: Path, capsys: pytest
     starter = threading.Thread(target=pub.start_when_matched, daemon=True)
     starter.start()
     try:
-        assert main(["record", "--out", str(out), "--duration", "1.5", "-e", endpoint, "--quiet"]) == 0
+        assert main(["record", "--out", str(out), "--wall-duration", "1.5", "-e", endpoint, "--quiet"]) == 0
     finally:
         starter.join(WAIT_S)
         pub.stop()
@@ -188,5 +188,5 @@ def test_errors_are_reported_without_traceback(tmp_path: Path, capsys: pytest.Ca
     with pytest.raises(SystemExit):
         main(["record", "--rig-id", "bad/id", "--out", str(tmp_path / "r.rbrec")])
     capsys.readouterr()
-    assert main(["record", "--out", str(bogus), "--duration", "0"]) == 1  # never overwrites by accident
+    assert main(["record", "--out", str(bogus), "--wall-duration", "0.1"]) == 1  # never overwrites by accident
     assert "--append" in capsys.readouterr().err and bogus.read_text() == "not a recording"

@@ -1,4 +1,4 @@
-"""Monitor: the pure view's frames, and the CLI against a real Zenoh peer with --duration."""
+"""Monitor: the pure view's frames, and the CLI against a real Zenoh peer with --wall-duration."""
 
 from __future__ import annotations
 
@@ -88,7 +88,7 @@ def test_monitor_cli_against_a_live_peer(zenoh_config: Callable[..., zenoh.Confi
         thread.start()
         t0 = time.monotonic()
         try:
-            argv = ["monitor", "--duration", "1.5", "--refresh-hz", "4", "-e", zenoh_endpoint,
+            argv = ["monitor", "--wall-duration", "1.5", "--refresh-hz", "4", "-e", zenoh_endpoint,
                     "--ansi" if ansi else "--no-ansi"]
             assert main(argv) == 0
         finally:

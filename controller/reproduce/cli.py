@@ -6,6 +6,8 @@ import argparse
 import logging
 from pathlib import Path
 
+from gateway.contract.cli_options import positive_float
+
 logger = logging.getLogger(__name__)
 
 #: Default output directory for reproduction runs.
@@ -25,7 +27,8 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--no-plot", action="store_true", help="write the CSV only")
     p.add_argument("--seed", type=int, default=1, help="seed of the noise generator (article1, article2)")
-    p.add_argument("--duration", type=float, help="shorten the run to this many seconds (default: as published)")
+    p.add_argument("--duration", type=positive_float, metavar="RIG_S",
+                   help="shorten the run to this many seconds of simulated rig time (default: as published)")
     p.add_argument(
         "--text-variant",
         action="store_true",

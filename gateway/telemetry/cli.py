@@ -16,8 +16,14 @@ from types import FrameType
 
 import zenoh
 
-from gateway.contract.cli_options import add_zenoh_arguments, config_from_namespace
-from gateway.contract.errors import ConfigError, RigbusError
+from gateway.contract.cli_main import CliParser, prepare_parser, run_main
+from gateway.contract.cli_options import (
+    add_zenoh_arguments,
+    config_from_namespace,
+    positive_float,
+    resolve_config_file,
+)
+from gateway.contract.errors import ConfigError, LinkError
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
 
 logger = logging.getLogger(__name__)
@@ -56,12 +62,12 @@ def cmd_record(ns: argparse.Namespace) -> int:
     if not (ns.append or ns.force) and os.path.exists(ns.out) and os.path.getsize(ns.out) > 0:
         raise ConfigError(f"{ns.out} exists: use --append to continue it or --force to overwrite it")
     config = RecorderConfig(fsync_interval_s=ns.fsync_interval, append=ns.append, advanced=not ns.plain)
-    deadline = time.monotonic() + ns.duration if ns.duration is not None else None
+    deadline = time.monotonic() + ns.wall_duration if ns.wall_duration is not None else None
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
         recorder = Recorder(session, ns.rig_id, ns.out, config)
         with recorder:
             print(f"recording rig/{ns.rig_id}/** to {ns.out}", file=sys.stderr, flush=True)
-            # Bounded by --duration (if given) and by signals; wakes up to print progress.
+            # Bounded by --wall-duration (if given) and by signals; wakes up to print progress.
             while not stop.is_set() and recorder.exception is None:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -74,6 +80,10 @@ def cmd_record(ns: argparse.Namespace) -> int:
         stats = recorder.stats
     print(json.dumps(stats.as_dict(), indent=1))
     recorder.check()
+    if not stats.keys and not stats.liveliness_events:
+        where = ", ".join(ns.connect) or resolve_config_file(ns.zenoh_config) or "the local network"
+        raise LinkError(f"recorded nothing from rig/{ns.rig_id}/** via {where}: no gateway, controller or "
+                        f"simrig there? ({ns.out} holds only its header)")
     return 0
 
 
@@ -114,20 +124,20 @@ def cmd_monitor(ns: argparse.Namespace) -> int:
 
     ansi = sys.stdout.isatty() if ns.ansi is None else ns.ansi
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
-        run_monitor(session, ns.rig_id, sys.stdout, duration_s=ns.duration, refresh_hz=ns.refresh_hz,
+        run_monitor(session, ns.rig_id, sys.stdout, duration_s=ns.wall_duration, refresh_hz=ns.refresh_hz,
                     ansi=ansi, stop=stop)
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m gateway.telemetry", description=__doc__)
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    parser = CliParser(prog="python -m gateway.telemetry", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("record", help="record rig/<id>/** and liveliness to a crash-safe file")
     _add_rig_arguments(p)
     p.add_argument("--out", required=True, help="recording file to write")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: on signal)")
+    p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                   help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
     p.add_argument("--append", action="store_true", help="append to an existing recording (recovering its tail)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.add_argument("--fsync-interval", type=float, default=0.5, help="fsync period, s (0: never; default 0.5)")
@@ -138,7 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("monitor", help="live terminal view of meas, state/* and liveliness")
     _add_rig_arguments(p)
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                   help="stop after this many seconds of wall-clock time")
     p.add_argument("--refresh-hz", type=float, default=4.0, help="redraws per second (default 4)")
     p.add_argument("--ansi", dest="ansi", action="store_true", default=None, help="force ANSI redraw")
     p.add_argument("--no-ansi", dest="ansi", action="store_false", help="plain frames (default when not a tty)")
@@ -159,18 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="recording file")
     p.add_argument("--recover", action="store_true", help="truncate a torn or corrupt tail")
     p.set_defaults(func=cmd_info)
-    return parser
+    return prepare_parser(parser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    ns = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if ns.debug else logging.WARNING,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    try:
-        return int(ns.func(ns))
-    except (RigbusError, OSError, zenoh.ZError) as e:
-        if ns.debug:
-            raise
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    return run_main(build_parser(), argv)

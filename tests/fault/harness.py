@@ -10,7 +10,7 @@ Topology (all loopback)::
 
 The test's Zenoh session is the router every process connects to, so killing any process never
 cuts the test off. Every process also listens on its own ``tcp/127.0.0.1:<free port>`` (never the
-``[::]`` default). Everything is bounded: waits take a timeout, processes get ``--duration``
+``[::]`` default). Everything is bounded: waits take a timeout, processes get ``--duration``/``--wall-duration``
 caps, and :meth:`RigProcesses.close` always SIGCONTs, SIGTERMs, then SIGKILLs what is left.
 """
 
@@ -524,7 +524,7 @@ class RigProcesses:
                                         "--config", str(self.dir / "gateway.toml"),
                                         "--latch-file", str(self.dir / "gateway.estop"),
                                         *self._gateway_zenoh_args(),
-                                        "--duration", str(self.opts.max_wall_s)], self.dir).start()
+                                        "--wall-duration", str(self.opts.max_wall_s)], self.dir).start()
         if wait:
             n = len(self.telemetry.gateway_states)
             wait_until(lambda: len(self.telemetry.gateway_states) > n and self.telemetry.alive("gateway") is True,
@@ -542,7 +542,7 @@ class RigProcesses:
         self._retire(self.controller)
         self.controller = Proc("controller", [PYTHON, "-m", "controller", "run", "-e", self.router, "-l", loopback(),
                                               "--rig-id", self.rig_id, "--config", str(self.dir / "controller.toml"),
-                                              "--duration", str(self.opts.max_wall_s)], self.dir).start()
+                                              "--wall-duration", str(self.opts.max_wall_s)], self.dir).start()
         return self.controller
 
     def start_recorder(self, out: Path, direct: bool = False) -> Proc:
@@ -554,7 +554,7 @@ class RigProcesses:
         connect = self.gateway_endpoint if direct else self.router
         proc = Proc("recorder", [PYTHON, "-m", "gateway.telemetry", "record", "--rig-id", self.rig_id,
                                  "-e", connect, "-l", loopback(), "--out", str(out), "--quiet",
-                                 "--duration", str(self.opts.max_wall_s)], self.dir, split_stdout=True).start()
+                                 "--wall-duration", str(self.opts.max_wall_s)], self.dir, split_stdout=True).start()
         self._retire(proc)
         return proc
 

@@ -1,0 +1,1 @@
+"""Shared test support: loopback ports (:mod:`.ports`) and subprocesses (:mod:`.procs`)."""
