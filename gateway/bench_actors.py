@@ -25,7 +25,7 @@ from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, HoistCommand, HoistMode, Measurement
 
 #: Frames of one simulated rig step, the last one triggers the gateway's cycle.
-STEP_FRAMES = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+STEP_FRAMES = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 
 
 def free_port() -> int:
@@ -81,6 +81,7 @@ class BenchRig:
             self.t_s += 0.02
             values = {
                 "RIG_CLOCK": {"time": round(self.t_s, 3), "speed": 1.0},
+                "INTERLOCKS": {"upper_limit": 0, "lower_limit": 0, "estop": 0, "target_depth": 0},
                 "HOIST_STATUS": {"position": 0.5, "velocity": 0.0, "state": 1, "fault": 0},
                 "TOPDRIVE_STATUS": {"rpm": 0.0, "torque": 0.0, "state": 1, "fault": 0},
                 "LOADCELL": {"hookload": hookload_kg, "overload": 0},

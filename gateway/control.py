@@ -41,6 +41,9 @@ logger = logging.getLogger(__name__)
 #: Fault bit 0 of both drive status frames: comm_timeout (DBC CM_ BO_ 512 / 528).
 #: Status frames whose age the supervisor watches (status_timeout_s).
 WATCHED_FRAMES = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+#: Frames whose age the supervisor watches: the step's data plus INTERLOCKS (e-stop input, limit
+#: switches), which must be as fresh as the drive status frames (status_timeout_s).
+SUPERVISED_FRAMES = (*WATCHED_FRAMES, "INTERLOCKS")
 CLOCK_FRAME = "RIG_CLOCK"
 
 
@@ -195,12 +198,23 @@ class ControlCore:
                 self._stop_everything()
                 self.supervisor.on_estop("zenoh", t_now)
         else:  # reset
-            estop_in = bool(self.signals.get("INTERLOCKS", {}).get("estop", 0))
-            if not self.supervisor.on_reset(t_now, estop_in):
-                logger.warning("cmd/reset ignored: the e-stop interlock is still pressed")
-            self._reset_cycles = 1
+            self._reset(t_now)
         self.decision = self.supervisor.decide()
         return verdict
+
+    def _reset(self, now_s: float) -> None:
+        """cmd/reset: only with a fresh INTERLOCKS frame whose e-stop input is released."""
+        age = self.frame_age_s("INTERLOCKS")
+        if age is None or age > self.cfg.timeouts.status_timeout_s:
+            self.health.resets_refused["interlocks_unknown"] += 1
+            logger.warning("cmd/reset ignored: no fresh INTERLOCKS frame, the e-stop input is unknown")
+            return
+        if self.signals["INTERLOCKS"].get("estop", 0):
+            self.health.resets_refused["estop_pressed"] += 1
+            logger.warning("cmd/reset ignored: the e-stop interlock is still pressed")
+            return
+        self.supervisor.on_reset(now_s, estop_input=False)
+        self._reset_cycles = 1
 
     def _stop_everything(self) -> None:
         self.hoist_cmd = None
@@ -221,7 +235,7 @@ class ControlCore:
             now_s=now_s,
             link_up=self.link_up,
             hoist_cmd_age_s=None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s,
-            status_ages_s={name: self.frame_age_s(name) for name in WATCHED_FRAMES},
+            status_ages_s={name: self.frame_age_s(name) for name in SUPERVISED_FRAMES},
             estop_input=bool(io.get("estop", 0)),
             hoist_fault=int(hoist.get("fault", 0)),
             topdrive_fault=int(td.get("fault", 0)),
@@ -231,6 +245,7 @@ class ControlCore:
             block_pos_m=hoist.get("position", 0.0),
             rpm=td.get("rpm", 0.0),
             upper_limit=bool(io.get("upper_limit", 0)),
+            loadcell_overload=bool(self.signals.get("LOADCELL", {}).get("overload", 0)),
         )
 
     def cycle(self) -> CycleResult:

@@ -70,6 +70,7 @@ class SafetyInputs:
     block_pos_m: float = 0.0
     rpm: float = 0.0
     upper_limit: bool = False
+    loadcell_overload: bool = False  # LOADCELL overload bit: the hook load is beyond the cell's range
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +154,8 @@ class SafetySupervisor:
             cond.append(f"hoist_fault:0x{inp.hoist_fault:02X}")
         if inp.topdrive_fault & TOPDRIVE_STOP_FAULTS or inp.topdrive_state == DriveState.FAULT:
             cond.append(f"topdrive_fault:0x{inp.topdrive_fault:02X}")
+        if inp.loadcell_overload:
+            cond.append("loadcell:overload")
         return cond
 
     def step(self, inp: SafetyInputs) -> SafetyDecision:
@@ -190,7 +193,9 @@ class SafetySupervisor:
             age = ages.get(name)
             return age is not None and age <= fresh_limit
 
-        data_ok = fresh("LOADCELL") and fresh("HOIST_STATUS")
+        # Never lift with the e-stop input and the limit switches unknown (INTERLOCKS silent).
+        interlocks_ok = "INTERLOCKS" not in ages or fresh("INTERLOCKS")
+        data_ok = fresh("LOADCELL") and fresh("HOIST_STATUS") and interlocks_ok
         if self.phase is SafeStopPhase.HALT and now - self._phase_start_s >= ss.halt_s and data_ok:
             # Lift only a bit that is on bottom: an idle rig hanging off bottom does not move.
             on_bottom = inp.wob_filt_kg >= ss.wob_threshold_kg
@@ -228,7 +233,8 @@ class SafetySupervisor:
             hoist = {SafeStopPhase.LIFT_OFF: HoistAction.LIFT, SafeStopPhase.HALT: HoistAction.QUICK_STOP}.get(
                 self.phase, HoistAction.HOLD)
             td = (TopdriveAction.SPIN_DOWN if self.phase in (SafeStopPhase.SPIN_DOWN, SafeStopPhase.DONE)
-                  or any(c.startswith(("status_timeout:TOPDRIVE", "topdrive_fault")) for c in self.conditions)
+                  or any(c.startswith(("status_timeout:TOPDRIVE", "topdrive_fault", "status_timeout:INTERLOCKS"))
+                         for c in self.conditions)
                   else TopdriveAction.KEEP)
         else:  # ESTOP, LINK_LOST (nothing reaches the bus, the drives time out on their own)
             hoist, td = HoistAction.QUICK_STOP, TopdriveAction.QUICK_STOP

@@ -18,6 +18,7 @@ CODEC = RigCodec()
 def frames(t: float, hoist_fault: int = 0, hoist_state: int = 1, hookload: float = 30.0) -> dict:
     values = {
         "RIG_CLOCK": {"time": t, "speed": 1.0},
+        "INTERLOCKS": {"upper_limit": 0, "lower_limit": 0, "estop": 0, "target_depth": 0},
         "HOIST_STATUS": {"position": 0.5, "velocity": 0.0, "state": hoist_state, "fault": hoist_fault},
         "TOPDRIVE_STATUS": {"rpm": 0.0, "torque": 0.0, "state": 1, "fault": 0},
         "LOADCELL": {"hookload": hookload, "overload": 0},
@@ -31,8 +32,8 @@ def feed(core: ControlCore, t: float, order: tuple[str, ...], **kw: float) -> in
     return sum(len(core.ingest(f[name])) for name in order)
 
 
-CLOCK_FIRST = ("RIG_CLOCK", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
-CLOCK_LAST = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL", "RIG_CLOCK")
+CLOCK_FIRST = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
+CLOCK_LAST = ("INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL", "RIG_CLOCK")
 
 
 def test_one_cycle_per_step_whatever_the_frame_order() -> None:

@@ -14,7 +14,7 @@ from gateway.safety import (
 
 CFG = GatewayConfig()
 DT = 0.02
-FRESH = {"HOIST_STATUS": 0.0, "TOPDRIVE_STATUS": 0.0, "LOADCELL": 0.0}
+FRESH = {"HOIST_STATUS": 0.0, "TOPDRIVE_STATUS": 0.0, "LOADCELL": 0.0, "INTERLOCKS": 0.0}
 
 
 def inputs(now: float, cmd_t: float | None = 0.0, **kw: object) -> SafetyInputs:
@@ -138,3 +138,20 @@ def test_safe_stop_off_bottom_does_not_lift() -> None:
     sup.step(inputs(0.6, wob_filt_kg=0.5))
     d = sup.step(inputs(0.6 + CFG.safe_stop.halt_s + 0.01, wob_filt_kg=0.5))
     assert d.phase is SafeStopPhase.SPIN_DOWN and d.hoist is HoistAction.HOLD
+
+
+def test_interlock_silence_never_lifts_blind_and_spins_down() -> None:
+    sup = active()
+    stale = dict(FRESH, INTERLOCKS=CFG.timeouts.status_timeout_s + 0.02)
+    d = sup.step(inputs(0.1, cmd_t=0.1, status_ages_s=stale))  # on bottom (20 kg)
+    assert d.state is GatewayState.SAFE_STOP and d.reasons == ("status_timeout:INTERLOCKS",)
+    for k in range(1, 100):
+        d = sup.step(inputs(0.1 + k * DT, cmd_t=0.1, status_ages_s=stale))
+        assert d.hoist is HoistAction.QUICK_STOP and d.topdrive is TopdriveAction.SPIN_DOWN
+    assert sup.step(inputs(2.1, cmd_t=0.1)).phase is SafeStopPhase.LIFT_OFF  # back: lift off now
+
+
+def test_loadcell_overload_is_a_condition() -> None:
+    sup = active()
+    d = sup.step(inputs(0.1, cmd_t=0.1, loadcell_overload=True))
+    assert d.state is GatewayState.SAFE_STOP and d.reasons == ("loadcell:overload",)
