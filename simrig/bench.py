@@ -161,7 +161,7 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
                              "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s),
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
-                              "--out", str(run_dir / "recording.rbrec"), "--quiet", "--wall-duration", wall_s),
+                              "--out", str(run_dir / "recording.mcap"), "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
     }
 
@@ -212,7 +212,7 @@ def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = No
 
 def finish(run_dir: Path, meta: dict[str, Any], process_faults: list[str], out: TextIO) -> dict[str, Any]:
     """Export CSV, plot, summarise (each step runs even if an earlier one failed)."""
-    rec = run_dir / "recording.rbrec"
+    rec = run_dir / "recording.mcap"
     csv_path, png = run_dir / "run.csv", run_dir / "run.png"
     faults = list(process_faults)
     if not rec.exists():

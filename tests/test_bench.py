@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from conftest import free_port
+from mcap.reader import make_reader
 
 from simrig.bench import BenchOptions, commands, endpoint_port, gateway_config_text
 from simrig.bench_summary import format_summary, summarize
@@ -56,9 +57,19 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
     proc = _bench(tmp_path, "--speed", "10", "--duration", "150")
     out = proc.communicate(timeout=110)[0].decode()
     run = _run_dir(tmp_path)
-    for name in ("recording.rbrec", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
+    for name in ("recording.mcap", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
                  "gateway.log", "controller.log", "recorder.log", "gateway.toml"):
         assert (run / name).stat().st_size > 0, name
+    # The recording is MCAP: the mcap library's reader sees JSON channels with JSON Schemas for
+    # meas and state/gateway, and every meas seq of the gateway's run.
+    with open(run / "recording.mcap", "rb") as f:
+        reader = make_reader(f)
+        channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        assert {"rig/sim0/meas", "rig/sim0/state/gateway"} <= set(channels)
+        assert channels["rig/sim0/meas"].message_encoding == "json"
+        assert reader.get_summary().schemas[channels["rig/sim0/meas"].schema_id].encoding == "jsonschema"
+        seqs = [json.loads(m.data)["seq"] for _, _, m in reader.iter_messages(topics=["rig/sim0/meas"])]
+    assert len(seqs) > 1000 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     summary = json.loads((run / "summary.json").read_text())
     for key in REQUIRED:
         assert key in summary, key

@@ -61,8 +61,10 @@ def cmd_record(ns: argparse.Namespace) -> int:
 
     if not (ns.append or ns.force) and os.path.exists(ns.out) and os.path.getsize(ns.out) > 0:
         raise ConfigError(f"{ns.out} exists: use --append to continue it or --force to overwrite it")
-    config = RecorderConfig(fsync_interval_s=ns.fsync_interval, append=ns.append, advanced=not ns.plain)
-    deadline = time.monotonic() + ns.wall_duration if ns.wall_duration is not None else None
+    config = RecorderConfig(fsync_interval_s=ns.fsync_interval, flush_interval_s=ns.flush_interval,
+                            append=ns.append, advanced=not ns.plain, history_samples=ns.history)
+    started = time.monotonic()
+    deadline = started + ns.wall_duration if ns.wall_duration is not None else None
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
         recorder = Recorder(session, ns.rig_id, ns.out, config)
         with recorder:
@@ -80,10 +82,13 @@ def cmd_record(ns: argparse.Namespace) -> int:
         stats = recorder.stats
     print(json.dumps(stats.as_dict(), indent=1))
     recorder.check()
-    if not stats.keys and not stats.liveliness_events:
+    if stats.heard == 0:
+        # shared/network-notes.md: a peer-mode session behind a router hears nothing and used to
+        # "succeed" with an empty file.
         where = ", ".join(ns.connect) or resolve_config_file(ns.zenoh_config) or "the local network"
-        raise LinkError(f"recorded nothing from rig/{ns.rig_id}/** via {where}: no gateway, controller or "
-                        f"simrig there? ({ns.out} holds only its header)")
+        raise LinkError(f"heard nothing: recorded nothing from rig/{ns.rig_id}/** via {where} in "
+                        f"{time.monotonic() - started:.1f} s ({ns.out} holds no samples): no gateway, controller "
+                        "or simrig there, or another rig id? Across a router use --mode client")
     return 0
 
 
@@ -133,15 +138,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser = CliParser(prog="python -m gateway.telemetry", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("record", help="record rig/<id>/** and liveliness to a crash-safe file")
+    p = sub.add_parser("record", help="record rig/<id>/** and liveliness to a crash-safe MCAP file")
     _add_rig_arguments(p)
-    p.add_argument("--out", required=True, help="recording file to write")
+    p.add_argument("--out", required=True, help="file to write: MCAP, or the legacy format if it ends in .rbrec")
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
                    help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
     p.add_argument("--append", action="store_true", help="append to an existing recording (recovering its tail)")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.add_argument("--fsync-interval", type=float, default=0.5, help="fsync period, s (0: never; default 0.5)")
+    p.add_argument("--flush-interval", type=float, default=1.0,
+                   help="close and write the open MCAP chunk this often, s: what a crash can lose (default 1)")
     p.add_argument("--plain", action="store_true", help="plain subscriber instead of zenoh-ext AdvancedSubscriber")
+    p.add_argument("--history", type=int, default=1000, metavar="N",
+                   help="samples per key asked from publishers' caches at start, for late publishers and "
+                        "after an outage (AdvancedSubscriber; default 1000)")
     p.add_argument("--progress", type=float, default=5.0, help="progress period, s (default 5)")
     p.add_argument("--quiet", dest="progress_output", action="store_false", help="no progress lines")
     p.set_defaults(func=cmd_record)

@@ -1,4 +1,9 @@
-"""Read a recording up to its first torn or corrupt frame; report what was dropped; recover the tail."""
+"""Read a recording up to its first torn or corrupt frame; report what was dropped; recover the tail.
+
+Two formats: MCAP (the default of ``telemetry record``, :mod:`~gateway.telemetry.mcap_reader`)
+and the legacy ``.rbrec`` (this module). :func:`open_reader` picks by the file's magic bytes, so
+every function here takes either.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,9 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from gateway.telemetry.mcap_codec import MCAP_MAGIC
 from gateway.telemetry.recording import (
     FILE_MAGIC,
     FrameStatus,
@@ -112,9 +119,27 @@ class RecordingReader:
                 pos = nxt
 
 
+def is_mcap(path: str | os.PathLike[str]) -> bool:
+    """True if ``path`` starts like an MCAP file (or is named ``*.mcap`` and still empty)."""
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if not head:
+        return str(path).endswith(".mcap")
+    return MCAP_MAGIC.startswith(head) if len(head) < len(MCAP_MAGIC) else head == MCAP_MAGIC
+
+
+def open_reader(path: str | os.PathLike[str]) -> Any:
+    """A reader of ``path`` (iterate it for :class:`Record`; its ``report`` is a :class:`ScanReport`)."""
+    if is_mcap(path):
+        from gateway.telemetry.mcap_reader import McapRecordingReader
+
+        return McapRecordingReader(path)
+    return RecordingReader(path)
+
+
 def read_recording(path: str | os.PathLike[str]) -> Iterator[Record]:
     """Yield the records of ``path`` up to the first torn or corrupt frame (logged as a warning)."""
-    reader = RecordingReader(path)
+    reader = open_reader(path)
     yield from reader
     if reader.report.dropped_bytes:
         logger.warning("%s: %s tail, dropped %d of %d bytes after %d records", path, reader.report.status.value,
@@ -123,7 +148,7 @@ def read_recording(path: str | os.PathLike[str]) -> Iterator[Record]:
 
 def scan_recording(path: str | os.PathLike[str]) -> ScanReport:
     """Read the whole recording and return its :class:`ScanReport`."""
-    reader = RecordingReader(path)
+    reader = open_reader(path)
     for _ in reader:
         pass
     return reader.report
@@ -133,8 +158,13 @@ def recover(path: str | os.PathLike[str]) -> ScanReport:
     """Truncate a torn or corrupt tail so the file ends after its last intact record.
 
     Returns the scan made before truncating (``dropped_bytes`` = bytes removed). A file whose
-    header itself is torn is truncated to zero bytes (it held no records).
+    header itself is torn is truncated to zero bytes (it held no records). An MCAP file is
+    rewritten instead (its intact records into a new file with a summary section and footer).
     """
+    if is_mcap(path):
+        from gateway.telemetry.mcap_writer import rewrite_mcap
+
+        return rewrite_mcap(path)
     report = scan_recording(path)
     if report.dropped_bytes:
         with open(path, "r+b") as f:

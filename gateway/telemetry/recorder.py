@@ -1,5 +1,8 @@
 """Zenoh recorder: subscribe to ``rig/<id>/**`` and liveliness, append every sample to a recording.
 
+The file is MCAP (:mod:`~gateway.telemetry.mcap_writer`) unless its name ends in ``.rbrec``
+(the legacy framed format, :mod:`~gateway.telemetry.writer`).
+
 The subscriber is a zenoh-ext ``AdvancedSubscriber`` (history from publishers that cache, and
 sample-miss detection for advanced publishers that enable it); it receives plain publishers'
 samples as well, so it works with either kind. Every sample is written raw (the recording keeps
@@ -24,6 +27,7 @@ import zenoh.ext
 from gateway.contract.errors import PayloadError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import get_seq, telemetry
+from gateway.telemetry.mcap_writer import McapRecordingWriter
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind, summary_payload
 from gateway.telemetry.sequence import KeyStats, SeqEvent, SequenceTracker
 from gateway.telemetry.writer import RecordingWriter
@@ -45,6 +49,11 @@ class RecorderStats:
     liveliness_events: int = 0
     config_replies: int = 0
     keys: dict[str, KeyStats] = field(default_factory=dict)  # gap accounting per key
+
+    @property
+    def heard(self) -> int:
+        """Samples, liveliness events and replies received (0: the session heard nothing)."""
+        return sum(s.samples for s in list(self.keys.values())) + self.liveliness_events + self.config_replies
 
     @property
     def gaps(self) -> int:
@@ -72,6 +81,9 @@ class RecorderConfig:
     #: fsync the file at most this often, s (0: only flush to the OS, which survives a crash
     #: of this process but not a power loss).
     fsync_interval_s: float = 0.5
+    #: Close and write the open MCAP chunk at least this often, s: what a SIGKILL can lose.
+    #: (0: only when a chunk is full. ``.rbrec`` writes every record at once anyway.)
+    flush_interval_s: float = 1.0
     #: Append to an existing recording of the same rig (recovering a torn tail) instead of
     #: truncating it.
     append: bool = False
@@ -89,6 +101,14 @@ class RecorderConfig:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
+def open_writer(path: str | os.PathLike[str], header: RecordingHeader,
+                append: bool = False) -> RecordingWriter | McapRecordingWriter:
+    """MCAP unless ``path`` ends in ``.rbrec`` (the legacy format, which also supports ``append``)."""
+    if os.fspath(path).endswith(".rbrec"):
+        return RecordingWriter(path, header, append=append)
+    return McapRecordingWriter(path, header, append=append)
+
+
 def sample_source(sample: zenoh.Sample) -> tuple[str, int | None]:
     """Publisher identity of a sample (see :mod:`gateway.telemetry.sequence`) and its source sn."""
     info = sample.source_info
@@ -103,7 +123,7 @@ def sample_source(sample: zenoh.Sample) -> tuple[str, int | None]:
 class Recorder:
     """Record one rig's key space into a crash-safe file.
 
-    ``with Recorder(session, "sim0", "run.rbrec") as rec: ...`` or ``start()`` / ``stop()``.
+    ``with Recorder(session, "sim0", "run.mcap") as rec: ...`` or ``start()`` / ``stop()``.
     ``stats`` is a :class:`RecorderStats`; ``exception`` is set if writing failed.
     """
 
@@ -117,7 +137,7 @@ class Recorder:
         self.exception: BaseException | None = None
         self._tracker = SequenceTracker(keys=self.stats.keys)
         self._lock = threading.Lock()
-        self._writer: RecordingWriter | None = None
+        self._writer: RecordingWriter | McapRecordingWriter | None = None
         self._entities: list[Any] = []
         self._stop = threading.Event()
         self._sync_thread: threading.Thread | None = None
@@ -128,10 +148,10 @@ class Recorder:
             return self
         header = RecordingHeader(rig_id=self.keys.rig_id, created_wall_s=time.time(),
                                  meta={"zid": str(self.session.zid()), **self.config.meta})
-        self._writer = RecordingWriter(self.path, header, append=self.config.append)
+        self._writer = open_writer(self.path, header, append=self.config.append)
         self.stats.bytes = self._writer.bytes_written
         self._stop.clear()
-        if self.config.fsync_interval_s > 0:
+        if self.config.fsync_interval_s > 0 or self.config.flush_interval_s > 0:
             self._sync_thread = threading.Thread(target=self._sync_loop, name="recorder-fsync", daemon=True)
             self._sync_thread.start()
         try:
@@ -281,17 +301,36 @@ class Recorder:
             logger.error("recording to %s failed: %s", self.path, e)
             self.exception = e
 
-    def _append(self, writer: RecordingWriter, record: Record) -> None:
-        self.stats.bytes += writer.write(record)
+    def _append(self, writer: RecordingWriter | McapRecordingWriter, record: Record) -> None:
+        writer.write(record)
+        self.stats.bytes = writer.bytes_written
         self.stats.records += 1
 
     def _sync_loop(self) -> None:
-        while not self._stop.wait(self.config.fsync_interval_s):
-            writer = self._writer
-            if writer is None:
-                return
-            try:
-                writer.sync()
-            except OSError as e:
-                # Not fatal by itself: a failing disk also fails the next write, which stops us.
-                logger.warning("fsync of %s failed: %s", self.path, e)
+        """Close the open MCAP chunk every ``flush_interval_s`` and fsync every ``fsync_interval_s``."""
+        flush_s, fsync_s = self.config.flush_interval_s, self.config.fsync_interval_s
+        tick_s = min(x for x in (flush_s, fsync_s) if x > 0)
+        last_flush = last_fsync = time.monotonic()
+        while not self._stop.wait(tick_s):
+            now = time.monotonic()
+            with self._lock:
+                writer = self._writer
+                if writer is None or self.exception is not None:
+                    return
+                try:
+                    if flush_s > 0 and now - last_flush >= flush_s - 1e-3 and isinstance(writer, McapRecordingWriter):
+                        last_flush = now
+                        writer.flush()
+                        self.stats.bytes = writer.bytes_written
+                except OSError as e:
+                    logger.error("recording to %s failed: %s", self.path, e)
+                    self.exception = e
+                    return
+            if fsync_s > 0 and now - last_fsync >= fsync_s - 1e-3:
+                last_fsync = now
+                try:
+                    writer.sync()
+                except (OSError, ValueError) as e:
+                    # Not fatal by itself: a failing disk also fails the next write, which stops us.
+                    # (ValueError: the file was closed by stop() meanwhile.)
+                    logger.warning("fsync of %s failed: %s", self.path, e)

@@ -32,7 +32,7 @@ from typing import Any
 from gateway.contract.errors import ConfigError, PayloadError
 from gateway.contract.keys import parse_key
 from gateway.contract.payloads import get_number, telemetry
-from gateway.telemetry.reader import RecordingReader
+from gateway.telemetry.reader import open_reader
 from gateway.telemetry.recording import Record, RecordKind
 
 logger = logging.getLogger(__name__)
@@ -76,7 +76,7 @@ class DecodeCounts:
 def iter_telemetry(path: str | os.PathLike[str], counts: DecodeCounts | None = None) -> Iterator[TelemetrySample]:
     """Yield every PUT record of ``path`` whose payload is a telemetry map with a finite ``t``."""
     counts = counts if counts is not None else DecodeCounts()
-    reader = RecordingReader(path)
+    reader = open_reader(path)
     rig_id = None
     for record in reader:
         if rig_id is None and reader.report.header is not None:
