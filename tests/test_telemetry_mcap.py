@@ -104,8 +104,12 @@ def test_schemas_follow_the_typed_payload_classes() -> None:
     name, schema = schema_for("cmd/hoist")
     assert name == "rigbus.HoistCommand"
     assert schema["properties"]["mode"] == {"type": "string", "enum": ["wob", "velocity", "hold"]}
-    assert schema["properties"]["wob_kg"] == {"type": ["number", "null"]}
+    assert {"type": "number"} in schema["properties"]["wob_kg"]["anyOf"]
     assert set(schema["required"]) == {"mode", "seq", "t"}
+    name, schema = schema_for("state/gateway")
+    assert name == "rigbus.GatewayStatus" and schema["properties"]["reasons"]["type"] == "array"
+    name, schema = schema_for("state/controller")
+    assert schema["properties"]["reactive_active"] == {"type": "boolean"}
     name, schema = schema_for("state/whatever")
     assert schema["type"] == "object" and schema["properties"]["t"]["type"] == "number"
 
