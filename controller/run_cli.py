@@ -51,6 +51,8 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--rpm", type=float, default=None, help="RPM (RPM0 for wob_rpm)")
     p.add_argument("--torque-limit", type=float, default=None, metavar="NM",
                    help="torque limit for the constraint handling, N.m (default: none / the preset's)")
+    p.add_argument("--warm-start", action="store_true", default=None,
+                   help="warm start: a WOB step test inside the limits, ES from the fitted optimum (thesis 5.2)")
     p.add_argument("--target-depth", type=float, default=None, metavar="M",
                    help="stop at this depth below the tag point, m")
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
@@ -68,7 +70,8 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
     """The controller config: TOML file (or defaults), then the command-line overrides."""
     cfg = load_config(args.config) if args.config else ControllerConfig()
     cfg = cfg.with_overrides(preset=args.preset, kind=SeekerKind(args.seeker) if args.seeker else None,
-                             wob0_kg=args.wob0, rpm=args.rpm, torque_limit_nm=args.torque_limit)
+                             wob0_kg=args.wob0, rpm=args.rpm, torque_limit_nm=args.torque_limit,
+                             warm_start=args.warm_start)
     if args.rig_id is not None:
         cfg.rig_id = args.rig_id
         cfg.__post_init__()
@@ -125,7 +128,7 @@ def static_state(cfg: ControllerConfig) -> dict[str, Any]:
     torque = s.resolved_torque_limit_nm
     if torque is None and s.resolved_kind is SeekerKind.WOB_RPM:
         torque = LAB_WOB_RPM_TORQUE_LIMIT_NM
-    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": torque,
+    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": torque, "warm_start": s.warm_start,
             "target_depth_m": cfg.program.target_depth_m}
 
 

@@ -81,6 +81,9 @@ class SeekerSettings:
     wob_max_kg: float | None = None
     rpm_min: float | None = None
     rpm_max: float | None = None
+    #: Warm start (controller.warmstart): a WOB step test inside the limits, then ES from the fitted
+    #: optimum. Only the first seeker of a run gets it; a resume after a halt continues from WOB0.
+    warm_start: bool = False
     #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
     overrides: dict[str, float] = field(default_factory=dict)
 
@@ -305,7 +308,25 @@ def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
         factory(settings.resolved_wob0_kg, settings.resolved_rpm)  # validate the overrides up front
     except (TypeError, ValueError) as e:
         raise ConfigError(f"[seeker] cannot build the {settings.resolved_kind.value} seeker: {e}") from e
+    if settings.warm_start:
+        return _warm_first(factory)
     return factory
+
+
+def _warm_first(factory: SeekerFactory) -> SeekerFactory:
+    """The first seeker built is wrapped in a warm start; later ones (resumes) start from WOB0 as usual."""
+    from controller.warmstart import StepTestConfig, WarmStart
+
+    built = [0]
+
+    def warm_factory(wob0_kg: float, rpm0: float) -> Seeker:
+        seeker = factory(wob0_kg, rpm0)
+        built[0] += 1
+        if built[0] == 1:
+            return WarmStart(seeker, StepTestConfig.lab())  # type: ignore[arg-type]
+        return seeker
+
+    return warm_factory
 
 
 def build_program(config: ControllerConfig) -> DrillingProgram:

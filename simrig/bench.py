@@ -61,6 +61,8 @@ class BenchOptions:
     rig_id: str = "sim0"
     seed: int = 0
     can: str = "auto"  # auto | vcan | remote
+    #: Controller warm start (a WOB step test, then ES from the fitted optimum).
+    warm_start: bool = False
     extra_controller_args: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
@@ -154,6 +156,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
     if opts.torque_limit_nm is not None:
         ctl += ["--torque-limit", str(opts.torque_limit_nm)]
+    if opts.warm_start:
+        ctl += ["--warm-start"]
     return {
         "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
                             "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
@@ -264,6 +268,8 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--can", choices=("auto", "vcan", "remote"), default=d.can,
                    help="CAN transport: auto (vcan0 if present, else python-can-remote), vcan, remote")
     add_fault_argument(p)
+    p.add_argument("--warm-start", action="store_true",
+                   help="controller warm start: WOB step test inside the limits, ES from the fitted optimum")
     p.set_defaults(func=bench_command)
     return p
 
@@ -279,7 +285,8 @@ def bench_command(ns: argparse.Namespace) -> int:
     opts = BenchOptions(formation=ns.formation, founder=ns.founder, torque_limit_nm=ns.torque_limit,
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
-                        seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns))
+                        seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
+                        warm_start=ns.warm_start)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     stop = threading.Event()
 

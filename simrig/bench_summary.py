@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from gateway.contract.states import GatewayState
+from simrig.bench_t95 import t95_fields
 
 #: Length of the "final" window at the end of the optimisation, rig seconds.
 FINAL_WINDOW_S = 60.0
@@ -87,6 +88,7 @@ def _scan(csv_path: str | os.PathLike[str]) -> _Scan:
                     "reason": row.get("ctl_reason", ""),
                     "rop_m_h": _num(row.get("rop_m_h")),
                     "wob0_kg": _num(row.get("wob0_kg")),
+                    "rpm0": _num(row.get("rpm0")),
                     "max_depth_m": _num(row.get("ctl_max_depth_m")),
                 }
                 for flag in CONSTRAINT_FLAGS:
@@ -186,6 +188,7 @@ def summarize(csv_path: str | os.PathLike[str], meta: dict[str, Any] | None = No
         "meas_samples": len(scan.meas_t),
         "controller_rows": len(ctl),  # meas rows with a controller state (as-of join)
         "faults": faults,
+        **t95_fields(ctl, (meta or {}).get("options", {})),
         **({"meta": meta} if meta else {}),
     }
 
@@ -205,6 +208,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"change {num('rop_change_percent', '%')}",
         f"WOB0             {num('wob0_initial_kg', 'kg')} -> {num('wob0_final_kg', 'kg')}",
         f"max torque       {num('max_torque_nm', 'N.m')}",
+        f"optimum (model)  WOB0 {num('optimum_wob0_kg', 'kg')}"
+        + (f", RPM0 {num('optimum_rpm0', 'rpm')}" if "optimum_rpm0" in summary else "")
+        + f"; t95 {num('t95_s', 's')} from optimize ({num('t95_excite_s', 's')} from excite)",
         "phases (t, s)    " + ", ".join(f"{k} {v:g}" for k, v in summary.get("phases_t_s", {}).items()),
         "constraint edges " + ", ".join(f"{k} {v}" for k, v in summary.get("constraint_events", {}).items()),
     ]

@@ -191,3 +191,27 @@ def test_summary_of_an_exported_run(tmp_path: Path) -> None:
                            "controller exited with 3"]
     text = format_summary(s)
     assert "15 kg -> 30 kg" in text and "faults           3" in text
+
+
+def _t95_rows(plan: list[tuple[str, float]]) -> list[dict[str, object]]:
+    return [{"t": float(i), "state": "ACTIVE", "torque_nm": 3.0, "stall": 0, "estop": 0, "phase": phase,
+             "wob0_kg": wob0, "rop_m_h": 3.0, "ctl_reason": "", "ctl_max_depth_m": 0.1,
+             "ctl_predictive_active": 0, "ctl_reactive_active": 0} for i, (phase, wob0) in enumerate(plan)]
+
+
+def test_summary_t95_counts_from_optimize_until_the_base_stays_near_the_plants_optimum(tmp_path: Path) -> None:
+    from controller.reproduce.lab_blocks import lab_j_optimum_kg
+
+    # 40 s excite at 15 kg, then optimize: 20 s at 15 kg, one row at the optimum, back to 15 kg
+    # (not "stays"), 29 s more at 15 kg, then at 32.5 kg for good (50 s after optimize started).
+    plan = ([("excite", 15.0)] * 40 + [("optimize", 15.0)] * 20 + [("optimize", 32.6)]
+            + [("optimize", 15.0)] * 29 + [("optimize", 32.5)] * 60 + [("done", 32.5)] * 3)
+    path = tmp_path / "run.csv"
+    _write_csv(path, _t95_rows(plan))
+    s = summarize(path, meta={"options": {"formation": "A", "founder": True, "seeker": "wob", "rpm": 200.0}})
+    assert s["optimum_wob0_kg"] == pytest.approx(lab_j_optimum_kg(), abs=0.05)
+    assert s["t95_s"] == 50.0 and s["t95_excite_s"] == 90.0
+    # Never near the optimum: None, not a number.
+    _write_csv(path, _t95_rows([("excite", 15.0)] * 5 + [("optimize", 16.0)] * 50))
+    s = summarize(path, meta={"options": {"formation": "A", "founder": True, "seeker": "wob", "rpm": 200.0}})
+    assert s["t95_s"] is None and s["optimum_wob0_kg"] is not None

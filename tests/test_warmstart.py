@@ -120,3 +120,35 @@ def test_bad_step_test_config_is_a_config_error() -> None:
         StepTestConfig(step_kg=0.0)
     with pytest.raises(ConfigError):
         StepTestConfig(hold_s=5.0, settle_s=5.0)
+
+
+def test_config_warm_start_wraps_only_the_first_seeker_of_a_run() -> None:
+    from controller.runconfig import build_program, config_from_dict
+
+    program = build_program(config_from_dict({"seeker": {"warm_start": True}}))
+    assert isinstance(program.seeker, WarmStart) and program.seeker.testing
+    program.restart_seeker()  # a resume after a halt continues from WOB0 without a new step test
+    assert isinstance(program.seeker, WobSeeker)
+    plain = build_program(config_from_dict({"seeker": {}}))
+    assert isinstance(plain.seeker, WobSeeker)
+    with pytest.raises(ConfigError):
+        config_from_dict({"seeker": {"warm_start": 1}})
+
+
+def test_cli_warm_start_flags_reach_the_controller_and_the_bench(tmp_path: object) -> None:
+    import argparse
+    from pathlib import Path
+
+    from controller.run_cli import add_run_parser, config_from_args
+    from simrig.bench import BenchOptions, add_bench_parser, commands
+
+    parser = argparse.ArgumentParser()
+    add_run_parser(parser.add_subparsers())
+    assert config_from_args(parser.parse_args(["run", "--warm-start"])).seeker.warm_start
+    assert not config_from_args(parser.parse_args(["run"])).seeker.warm_start
+    bench = argparse.ArgumentParser()
+    add_bench_parser(bench.add_subparsers())
+    assert bench.parse_args(["bench", "--warm-start"]).warm_start
+    ctl = commands(BenchOptions(warm_start=True), Path(str(tmp_path)), can_port=1)["controller"]
+    assert "--warm-start" in ctl
+    assert "--warm-start" not in commands(BenchOptions(), Path(str(tmp_path)), can_port=1)["controller"]
