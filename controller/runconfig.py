@@ -82,7 +82,7 @@ class SeekerSettings:
     rpm_min: float | None = None
     rpm_max: float | None = None
     #: Warm start (controller.warmstart): a WOB step test inside the limits, then ES from the fitted
-    #: optimum. Only the first seeker of a run gets it; a resume after a halt continues from WOB0.
+    #: optimum. Once a step test has finished, a resume after a halt continues from WOB0 without one.
     warm_start: bool = False
     #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
     overrides: dict[str, float] = field(default_factory=dict)
@@ -314,17 +314,19 @@ def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
 
 
 def _warm_first(factory: SeekerFactory) -> SeekerFactory:
-    """The first seeker built is wrapped in a warm start; later ones (resumes) start from WOB0 as usual."""
+    """Seekers are wrapped in a warm start until one finishes its step test; later ones (resumes
+    after a halt) start from the WOB0 reached, as usual."""
     from controller.warmstart import StepTestConfig, WarmStart
 
-    built = [0]
+    last: list[WarmStart] = []
 
     def warm_factory(wob0_kg: float, rpm0: float) -> Seeker:
         seeker = factory(wob0_kg, rpm0)
-        built[0] += 1
-        if built[0] == 1:
-            return WarmStart(seeker, StepTestConfig.lab())  # type: ignore[arg-type]
-        return seeker
+        if last and not last[-1].testing:
+            return seeker
+        warm = WarmStart(seeker, StepTestConfig.lab())  # type: ignore[arg-type]
+        last[:] = [warm]
+        return warm
 
     return warm_factory
 

@@ -142,3 +142,18 @@ def test_the_drilling_program_runs_the_whole_sequence(runs) -> None:
     assert seen == [P.TARE, P.TAG_BOTTOM, P.RAMP_RPM, P.RAMP_WOB, P.EXCITE, P.OPTIMIZE, P.PULL_OFF, P.STOP_ROTATION]
     assert r.final_phase is P.DONE
     assert r.trace.column("depth")[-1] == pytest.approx(0.6)  # the block's height
+
+
+def test_last_n_s_windows_end_with_drilling_not_with_the_pull_off() -> None:
+    from controller.program import Phase
+
+    tr = Trace(article2.COLUMNS)
+    code = {name: article2.PHASE_CODES[p] for name, p in (("opt", Phase.OPTIMIZE), ("pull", Phase.PULL_OFF),
+                                                          ("stop", Phase.STOP_ROTATION))}
+    plan = [("opt", 8.0)] * 200 + [("pull", 0.0)] * 30 + [("stop", 0.0)] * 20
+    for i, (phase, rop) in enumerate(plan):
+        row = dict.fromkeys(article2.COLUMNS, 0.0)
+        row.update(time=i * 0.5, ROP=rop, phase=code[phase])
+        tr.append([row[c] for c in article2.COLUMNS])
+    assert article2.drilling_end_s(tr) == 199 * 0.5
+    assert article2.last_mean(tr, "ROP", 60.0) == pytest.approx(8.0)

@@ -122,12 +122,17 @@ def test_bad_step_test_config_is_a_config_error() -> None:
         StepTestConfig(hold_s=5.0, settle_s=5.0)
 
 
-def test_config_warm_start_wraps_only_the_first_seeker_of_a_run() -> None:
+def test_config_warm_start_wraps_seekers_until_a_step_test_has_finished() -> None:
     from controller.runconfig import build_program, config_from_dict
 
     program = build_program(config_from_dict({"seeker": {"warm_start": True}}))
     assert isinstance(program.seeker, WarmStart) and program.seeker.testing
-    program.restart_seeker()  # a resume after a halt continues from WOB0 without a new step test
+    program.restart_seeker()  # halted during the step test: the resume tests again
+    first = program.seeker
+    assert isinstance(first, WarmStart)
+    drive(first, 200, 0.02 * 25)  # type: ignore[arg-type]
+    assert not first.testing
+    program.restart_seeker()  # a resume after a finished test continues from WOB0 without a new one
     assert isinstance(program.seeker, WobSeeker)
     plain = build_program(config_from_dict({"seeker": {}}))
     assert isinstance(plain.seeker, WobSeeker)

@@ -210,9 +210,25 @@ def _apply(rig: OfflineLabRig, cmd: Commands) -> None:
     rig.set_rpm(cmd.rpm if cmd.active else 0.0)
 
 
+def drilling_end_s(tr: Trace) -> float:
+    """Last row time in OPTIMIZE: the end of drilling (the "last N s" windows exclude the pull-off)."""
+    if not len(tr):
+        return 0.0
+    times, phases = tr.column("time"), tr.column("phase")
+    code = PHASE_CODES[Phase.OPTIMIZE]
+    drilling = [float(t) for t, p in zip(times, phases, strict=True) if p == code]
+    return drilling[-1] if drilling else float(times[-1])
+
+
+def last_mean(tr: Trace, name: str, span_s: float) -> float:
+    """Mean of ``name`` over the last ``span_s`` of drilling (OPTIMIZE), the pull-off excluded."""
+    end = drilling_end_s(tr)
+    return mean_between(tr, name, end - span_s, end + 1e-6)
+
+
 def figures(r: Article2Run) -> list[Figure]:
     tr, n = r.trace, r.experiment.number
-    end = float(tr.column("time")[-1]) if len(tr) else 0.0
+    end = drilling_end_s(tr)
     start = r.adapt_start_s - 40.0
     f = [Figure("adaptation starts", "about 65" if n == 2 else ("about 75" if n == 3 else "-"), r.adapt_start_s, "s")]
     if n in (1, 2):
@@ -222,7 +238,7 @@ def figures(r: Article2Run) -> list[Figure]:
         f += [
             Figure("WOB_0 at end", "28 (text)", value_at(tr, "WOB_0", end), "kg"),
             Figure("plant J-optimum (brute force)", "28; models.md 32-33", lab_j_optimum_kg(), "kg"),
-            Figure("mean ROP last 100 s", "about 7-8", mean_between(tr, "ROP", end - 100, end + 1), "cm/min"),
+            Figure("mean ROP last 100 s drilling", "about 7-8", last_mean(tr, "ROP", 100), "cm/min"),
         ]
     elif n == 2:
         f += [
@@ -231,7 +247,7 @@ def figures(r: Article2Run) -> list[Figure]:
             Figure("WOB_0 at end", "22.9", value_at(tr, "WOB_0", end), "kg"),
             Figure("max 1 s torque after gate", "< 4.5 (spikes)", _max_after(tr, "T_filt", r.first_gate_s), "N·m"),
             Figure("reactive activations", "a few (350 s, 405 s)", float(r.reactive_activations)),
-            Figure("mean ROP last 100 s", "about 5", mean_between(tr, "ROP", end - 100, end + 1), "cm/min"),
+            Figure("mean ROP last 100 s drilling", "about 5", last_mean(tr, "ROP", 100), "cm/min"),
         ]
     elif n == 3:
         f += [
@@ -245,7 +261,7 @@ def figures(r: Article2Run) -> list[Figure]:
             Figure("ROP before the shift", "about 7.5", mean_between(tr, "ROP", shift - 30, shift), "cm/min"),
             Figure("ROP after the shift", "about 2", mean_between(tr, "ROP", shift + 10, shift + 60), "cm/min"),
             Figure("WOB_0 at end", "about 42", value_at(tr, "WOB_0", end), "kg"),
-            Figure("mean ROP last 60 s", "about 4", mean_between(tr, "ROP", end - 60, end + 1), "cm/min"),
+            Figure("mean ROP last 60 s drilling", "about 4", last_mean(tr, "ROP", 60), "cm/min"),
             Figure("B J-optimum (brute force, 0-50 kg)", "> 42", lab_j_optimum_kg(EXP4_CONCRETE_B), "kg"),
         ]
     return f
