@@ -12,7 +12,7 @@ ES with the warm start (:mod:`controller.warmstart`: a WOB step test inside the 
 quadratic, ES from its optimum) over classical ES. Every time counts from the first seeker step, so
 the warm start's step test is included in its time.
 
-    .venv/bin/python benchmarks/es_convergence.py [--seeds 5] [--max-s 30000] [--lab-max-s 700]
+    .venv/bin/python benchmarks/es_convergence.py [--seeds 5] [--max-s 9000] [--lab-max-s 700]
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ KINDS = ("proposed", "classical", "warm")
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--max-s", type=int, default=30000)
+    ap.add_argument("--max-s", type=int, default=9000, help="full-scale run length, s (classical needs ~4400)")
     ap.add_argument("--lab-max-s", type=float, default=700.0, help="lab run length, s (the block is 0.6 m)")
     args = ap.parse_args()
     print(f"plant: Article 1 full-scale, optimum {ARTICLE1_LAW.j_optimum_kg(RPM, MU):.0f} kg; start {WOB0:.0f} kg;"
