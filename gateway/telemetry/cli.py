@@ -1,4 +1,4 @@
-"""Command line of the telemetry tools: ``python -m gateway.telemetry monitor|record|export|plot``."""
+"""Command line of the telemetry tools: ``python -m gateway.telemetry monitor|record|replay|web|export|plot|info``."""
 
 from __future__ import annotations
 
@@ -134,6 +134,28 @@ def cmd_monitor(ns: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.replay import Replayer, ReplayStats
+
+    def progress(stats: ReplayStats) -> None:
+        if not ns.progress_output:
+            return
+        pct = 100.0 * stats.replayed_s / stats.total_s if stats.total_s > 0 else 100.0
+        print(f"\rreplay {ns.input}: {stats.replayed_s:7.1f} / {stats.total_s:.1f} s ({pct:3.0f} %), "
+              f"{stats.published} samples, pass {stats.passes + 1}, x{ns.speed:g}",
+              end="", file=sys.stderr, flush=True)
+
+    with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
+        replayer = Replayer(session, ns.input, speed=ns.speed, rig_id=ns.rig_id, loop=ns.loop, progress=progress,
+                            wait_subscriber_s=ns.wait_subscriber)
+        stats = replayer.run(stop)
+    if ns.progress_output:
+        print(file=sys.stderr)
+    print(json.dumps({"published": stats.published, "skipped": stats.skipped, "passes": stats.passes,
+                      "per_key": stats.per_key}, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = CliParser(prog="python -m gateway.telemetry", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -164,6 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ansi", dest="ansi", action="store_true", default=None, help="force ANSI redraw")
     p.add_argument("--no-ansi", dest="ansi", action="store_false", help="plain frames (default when not a tty)")
     p.set_defaults(func=cmd_monitor)
+
+    p = sub.add_parser("replay", help="republish a recording on Zenoh with its original timing (never cmd/*)")
+    p.add_argument("input", help="recording file (.mcap or .rbrec)")
+    p.add_argument("--rig-id", type=validate_rig_id, default=None,
+                   help="publish as this rig (default: the rig ids of the recording)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="time scale: 2 replays twice as fast, 0 as fast as possible (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end (until SIGINT/SIGTERM)")
+    p.add_argument("--wait-subscriber", type=float, default=0.0, metavar="WALL_S",
+                   help="wait up to this long for a subscriber before starting (default 0: start at once)")
+    p.add_argument("--quiet", dest="progress_output", action="store_false", help="no progress line")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("export", help="export a recording to CSV")
     p.add_argument("input", help="recording file")
