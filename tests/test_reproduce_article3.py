@@ -213,6 +213,9 @@ def test_sim4_torque_limit_and_step(runs) -> None:
     assert value_at(tr, "RPM_0", 1999) == pytest.approx(111.0, abs=2.0)
     drop = value_at(tr, "WOB_0", 1999) - mean_between(tr, "WOB_0", 2400, 2600)
     assert drop == pytest.approx(900.0, abs=150.0)
+    # The reported figure starts from the last row before the step (1999 is already after the first cut).
+    reported = next(f for f in article3.figures(r) if f.label == "WOB_0 drop after torque step")
+    assert reported.run == pytest.approx(900.0, abs=10.0)
     assert value_at(tr, "RPM_0", 3500) == pytest.approx(120.0, abs=1.0)
     t = tr.column("time")
     assert np.all(tr.column("T")[t < 1999] < 10000.0)

@@ -184,7 +184,8 @@ def figures(run_: Article3Run) -> list[Figure]:
             Figure(
                 "WOB_0 drop after torque step",
                 "about 900",
-                value_at(tr, "WOB_0", 1999) - mean_between(tr, "WOB_0", 2400, 2600),
+                # From the last row before the step (time 1999 is i = 2000, already after the first reactive cut).
+                value_at(tr, "WOB_0", 1998) - mean_between(tr, "WOB_0", 2400, 2600),
                 "kg",
             ),
             Figure("RPM_0 at end", "120", value_at(tr, "RPM_0", end), "rpm"),
