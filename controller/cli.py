@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+from controller.program_cli import add_program_parser
 from controller.reproduce.cli import add_reproduce_parser
 from controller.run_cli import add_run_parser
 from gateway.contract.cli_main import CliParser, prepare_parser, run_main
@@ -19,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True)
     add_reproduce_parser(subparsers)
     add_run_parser(subparsers)
+    add_program_parser(subparsers)
     return prepare_parser(parser)
 
 

@@ -8,7 +8,12 @@ newest ``meas.t`` and an increasing ``seq`` (congestion control BLOCK: commands 
 dropped). ``state/controller`` goes out at ``LoopSettings.state_hz`` and the liveliness token
 ``alive/controller`` lives as long as the session.
 
-Gateway supervision: the program starts only once ``alive/gateway`` is present, a healthy
+Operator start: the program waits in WAIT_START (silent: no command, no tare) until a
+``cmd/program`` ``start`` passes :class:`~controller.program_gate.ProgramGate` (``--start``
+calls :meth:`DrillingProgram.start` before the loop runs); ``stop`` finishes the program (pull
+off, stop rotation, DONE) without leaving the process.
+
+Gateway supervision: once started, the program tares only once ``alive/gateway`` is present, a healthy
 ``state/gateway`` has arrived and measurements flow. If the token disappears, the gateway
 reports a safe stop / e-stop / fault, its state goes stale, or measurements stop, the program
 halts (no more commands) with the reason; it resumes by re-taring and re-tagging once the
@@ -28,11 +33,20 @@ from typing import Any
 
 import zenoh
 
-from controller.program import Commands, DrillingProgram, Phase, ProgramStatus
+from controller.program import SILENT_PHASES, Commands, DrillingProgram, Phase, ProgramStatus
+from controller.program_gate import ProgramGate
 from controller.state_contract import gateway_health, status_payload
 from gateway.contract.errors import PayloadError
 from gateway.contract.keys import RigKeys
-from gateway.contract.payloads import ENCODING, HoistCommand, Measurement, TopdriveCommand, pack, telemetry
+from gateway.contract.payloads import (
+    ENCODING,
+    HoistCommand,
+    Measurement,
+    ProgramAction,
+    TopdriveCommand,
+    pack,
+    telemetry,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -45,6 +59,7 @@ class EventKind(Enum):
     GATEWAY_ALIVE = "gateway_alive"
     GATEWAY_GONE = "gateway_gone"
     TARE_REPLY = "tare_reply"
+    PROGRAM = "program"
 
 
 @dataclass
@@ -78,7 +93,7 @@ class ControllerLoop:
     def __init__(self, session: zenoh.Session, keys: RigKeys, program: DrillingProgram, *,
                  state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
                  exit_when_done: bool = False, max_resumes: int | None = None,
-                 static_state: dict[str, Any] | None = None,
+                 static_state: dict[str, Any] | None = None, program_gate: ProgramGate | None = None,
                  on_status: Callable[[ProgramStatus], None] | None = None) -> None:
         self.session = session
         self.keys = keys
@@ -92,6 +107,7 @@ class ControllerLoop:
         self._max_resumes = self.MAX_RESUMES if max_resumes is None else max_resumes
         self._on_status = on_status
         self._static = dict(static_state or {})
+        self.program_gate = program_gate if program_gate is not None else ProgramGate()
         self._events: queue.SimpleQueue[tuple[EventKind, Any]] = queue.SimpleQueue()
         self._gw_alive = False
         self._gw_healthy = False
@@ -114,6 +130,9 @@ class ControllerLoop:
         kind = EventKind.GATEWAY_ALIVE if sample.kind == zenoh.SampleKind.PUT else EventKind.GATEWAY_GONE
         self._events.put((kind, None))
 
+    def on_program(self, sample: zenoh.Sample) -> None:
+        self._events.put((EventKind.PROGRAM, sample.payload.to_bytes()))
+
     def on_tare_reply(self, reply: zenoh.Reply) -> None:
         if reply.ok is not None:
             self._events.put((EventKind.TARE_REPLY, (True, reply.ok.payload.to_bytes())))
@@ -133,6 +152,7 @@ class ControllerLoop:
         subs = [
             s.declare_subscriber(k.meas, self.on_meas),
             s.declare_subscriber(k.state_gateway, self.on_gateway_state),
+            s.declare_subscriber(k.cmd_program, self.on_program),
             s.liveliness().declare_subscriber(k.alive_gateway, self.on_gateway_liveliness, history=True),
         ]
         start = time.monotonic()
@@ -155,8 +175,7 @@ class ControllerLoop:
                     break
                 cmd = self._drain(now)
                 self._supervise(time.monotonic())
-                if cmd is not None and cmd.active and self.program.phase not in (Phase.HALTED,
-                                                                                 Phase.WAIT_GATEWAY):
+                if cmd is not None and cmd.active and self.program.phase not in SILENT_PHASES:
                     self._send(cmd, hoist_pub, td_pub)
                 now = time.monotonic()
                 if now >= next_state:
@@ -196,6 +215,8 @@ class ControllerLoop:
             elif kind is EventKind.TARE_REPLY:
                 ok, payload = data
                 self._handle_tare_reply(ok, payload)
+            elif kind is EventKind.PROGRAM:
+                self._handle_program(data)
             try:
                 event = self._events.get_nowait()
             except queue.Empty:
@@ -236,6 +257,23 @@ class ControllerLoop:
         if not healthy:
             self._lost(reason)
 
+    def _handle_program(self, data: bytes) -> None:
+        """An operator's ``cmd/program``, judged in the controller's rig time (the newest meas.t)."""
+        verdict = self.program_gate.check(data, None if self._last_meas is None else self._last_meas.t)
+        if not verdict.accepted or verdict.command is None:
+            logger.warning("cmd/program rejected (%d so far): %s", self.program_gate.rejected_total,
+                           self.program_gate.last_reject)
+            return
+        if verdict.command.action is ProgramAction.START:
+            if self.program.start():
+                logger.warning("cmd/program start (seq %d): program started", verdict.command.seq)
+            else:
+                logger.info("cmd/program start ignored in phase %s", self.program.phase.name)
+        else:
+            logger.warning("cmd/program stop (seq %d) in phase %s: finishing", verdict.command.seq,
+                           self.program.phase.name)
+            self.program.request_stop()
+
     def _handle_tare_reply(self, ok: bool, payload: bytes) -> None:
         """A Zenoh ok-reply is a success only if its map says ``ok: true`` (the gateway may refuse)."""
         try:
@@ -251,7 +289,7 @@ class ControllerLoop:
         if self._gw_healthy and now - self._gw_state_wall > self.GATEWAY_STATE_TIMEOUT_S:
             self._gw_healthy = False
             self._lost("state/gateway stale")
-        commanding = self.program.phase not in (Phase.WAIT_GATEWAY, Phase.HALTED, Phase.DONE)
+        commanding = self.program.phase not in SILENT_PHASES and self.program.phase is not Phase.DONE
         if commanding and now - self._last_meas_wall > self._meas_timeout_s:
             self._lost("no measurements")
         ready = self._gw_alive and self._gw_healthy and self._last_meas is not None \
@@ -277,7 +315,7 @@ class ControllerLoop:
 
     def _lost(self, reason: str) -> None:
         self._was_unhealthy = True
-        if self.program.phase not in (Phase.HALTED, Phase.WAIT_GATEWAY, Phase.DONE):
+        if self.program.phase not in SILENT_PHASES and self.program.phase is not Phase.DONE:
             self.program.halt(reason)
 
     def _query_tare(self) -> None:
@@ -296,7 +334,10 @@ class ControllerLoop:
 
     def _publish_state(self, pub: zenoh.Publisher) -> None:
         self._state_seq += 1
-        pub.put(pack(status_payload(self.program.status, self._state_seq, self._static)))
+        gate = self.program_gate
+        fields = {**self._static, "program_commands_accepted": gate.accepted,
+                  "program_commands_rejected": gate.rejected_total, "program_reject": gate.last_reject}
+        pub.put(pack(status_payload(self.program.status, self._state_seq, fields)))
         self.stats.states_sent += 1
         if self._on_status is not None:
             self._on_status(self.program.status)

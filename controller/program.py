@@ -2,10 +2,14 @@
 
 Sequence (Article 2 §5.2, "autonomous mode")::
 
+    WAIT_START --(operator: cmd/program start, or --start)--> WAIT_GATEWAY
     WAIT_GATEWAY -> TARE -> TAG_BOTTOM -> RAMP_RPM -> RAMP_WOB -> EXCITE -> OPTIMIZE
                  -> PULL_OFF -> STOP_ROTATION -> DONE
     any drilling phase --(gateway lost / e-stop / stall)--> HALTED --(gateway healthy)--> TARE
+    any phase --(stop: cmd/program stop, SIGTERM)--> PULL_OFF / STOP_ROTATION / DONE
 
+* WAIT_START: silent (no command, no tare) until :meth:`DrillingProgram.start`; a process
+  restart always begins here (IEC 60204-1 §7.5: no unexpected start).
 * TARE: off bottom first (lift if the bit is on bottom), stand still, then ask the loop to
   query the gateway's ``tare`` queryable (:attr:`Commands.tare`); wait for
   :meth:`DrillingProgram.on_tare_result`.
@@ -91,9 +95,16 @@ class DrillingProgram:
     def phase(self) -> Phase:
         return self.status.phase
 
+    def start(self) -> bool:
+        """The operator's start: leave WAIT_START (True), or ignore it in any other phase (False)."""
+        if self.phase is not Phase.WAIT_START:
+            return False
+        self._enter(Phase.WAIT_GATEWAY, "started: waiting for gateway")
+        return True
+
     def gateway_ready(self) -> None:
         """The gateway is alive and healthy: leave WAIT_GATEWAY/HALTED by (re-)taring and tagging."""
-        if self.phase in SILENT_PHASES:
+        if self.phase in (Phase.WAIT_GATEWAY, Phase.HALTED):
             if self._stop_requested:
                 self._enter(Phase.DONE, "stop requested")
                 return
@@ -101,7 +112,7 @@ class DrillingProgram:
 
     def halt(self, reason: str) -> None:
         """Stop commanding at once (gateway gone, safe stop, e-stop); resume only by re-tagging."""
-        if self.phase in (Phase.HALTED, Phase.DONE):
+        if self.phase in (Phase.HALTED, Phase.DONE, Phase.WAIT_START):
             return
         if self.phase is Phase.WAIT_GATEWAY:
             self.status.reason = reason
@@ -386,6 +397,7 @@ def _ramp(value: float, target: float, max_step: float) -> float:
 
 
 _HANDLERS: dict[Phase, Callable[[DrillingProgram, Measurement, float], Commands]] = {
+    Phase.WAIT_START: DrillingProgram._silent,
     Phase.WAIT_GATEWAY: DrillingProgram._silent,
     Phase.HALTED: DrillingProgram._silent,
     Phase.TARE: DrillingProgram._tare,

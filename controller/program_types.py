@@ -18,6 +18,7 @@ from gateway.contract.payloads import HoistMode
 class Phase(Enum):
     """States of the drilling program."""
 
+    WAIT_START = "wait_start"  # nothing moves until an operator's cmd/program start
     WAIT_GATEWAY = "wait_gateway"
     TARE = "tare"
     TAG_BOTTOM = "tag_bottom"
@@ -34,7 +35,7 @@ class Phase(Enum):
 #: Phases in which the bit may be on bottom and drilling.
 DRILLING_PHASES = frozenset({Phase.RAMP_RPM, Phase.RAMP_WOB, Phase.EXCITE, Phase.OPTIMIZE})
 #: Phases in which the program does not command the rig at all.
-SILENT_PHASES = frozenset({Phase.WAIT_GATEWAY, Phase.HALTED})
+SILENT_PHASES = frozenset({Phase.WAIT_START, Phase.WAIT_GATEWAY, Phase.HALTED})
 
 
 @dataclass
@@ -114,8 +115,8 @@ class ProgramStatus:
     """A snapshot for ``state/controller``."""
 
     t: float = 0.0
-    phase: Phase = Phase.WAIT_GATEWAY
-    reason: str = ""
+    phase: Phase = Phase.WAIT_START
+    reason: str = "waiting for cmd/program start"
     wob0_kg: float = 0.0
     rpm0: float = 0.0
     wob_sp_kg: float = 0.0

@@ -1,7 +1,10 @@
 """``python -m controller run``: the live controller process (drilling program over Zenoh).
 
-Options override the TOML config (``--config``), which overrides the preset. The first SIGINT /
-SIGTERM asks the program to finish (pull off bottom, stop rotation); a second one aborts.
+Options override the TOML config (``--config``), which overrides the preset. The program waits in
+phase WAIT_START (nothing moves, no tare) until an operator publishes ``cmd/program`` start
+(``python -m controller program start``); ``--start`` starts at once (benches and tests only: the
+systemd unit never passes it). The first SIGINT / SIGTERM asks the program to finish (pull off
+bottom, stop rotation); a second one aborts.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import zenoh
 
 from controller.loop import ControllerLoop
 from controller.program import Phase
+from controller.program_gate import ProgramGate
 from controller.runconfig import (
     LAB_WOB_RPM_TORQUE_LIMIT_NM,
     PRESETS,
@@ -61,6 +65,9 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="leave once the program is DONE (or halted with every resume used)")
     p.add_argument("--max-resumes", type=int, default=None, metavar="N",
                    help="re-tag attempts after halts before staying halted (default: config, else 5)")
+    p.add_argument("--start", action="store_true",
+                   help="start the program at once instead of waiting in WAIT_START for an operator's "
+                        "cmd/program start (benches and tests; never on a real rig's service)")
     add_zenoh_arguments(p)
     p.set_defaults(func=run_command)
     return p
@@ -107,11 +114,15 @@ def run_command(args: argparse.Namespace) -> int:
     """Run the controller until DONE (with ``--exit-when-done``), ``--wall-duration`` or a signal."""
     cfg = config_from_args(args)
     program = build_program(cfg)
+    if args.start:
+        logger.warning("--start: starting the program without waiting for an operator")
+        program.start()
+    gate = ProgramGate(ttl_s=cfg.loop.program_ttl_s, future_tolerance_s=cfg.loop.program_future_tolerance_s)
     with zenoh.open(zenoh_config(args, cfg)) as session:
         loop = ControllerLoop(session, RigKeys(cfg.rig_id), program, state_hz=cfg.loop.state_hz,
                               meas_timeout_s=cfg.loop.meas_timeout_s, tare_timeout_s=cfg.loop.tare_timeout_s,
                               exit_when_done=cfg.loop.exit_when_done, max_resumes=cfg.loop.max_resumes,
-                              static_state=static_state(cfg))
+                              static_state=static_state(cfg), program_gate=gate)
         restore = _install_stop_handlers(loop.stop_event)
         try:
             status = loop.run(duration_s=args.wall_duration)

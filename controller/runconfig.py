@@ -134,6 +134,8 @@ class LoopSettings:
     tare_timeout_s: float = 3.0  # the tare query's own timeout
     exit_when_done: bool = False  # leave the process once the program is DONE
     max_resumes: int = 5  # re-tag attempts after halts before staying halted
+    program_ttl_s: float = 5.0  # cmd/program older than this (rig s) is stale
+    program_future_tolerance_s: float = 1.0  # cmd/program this far ahead of rig time (rig s) is rejected
 
 
 @dataclass

@@ -6,7 +6,9 @@
    python-can-remote server on 127.0.0.1 hosted by the simrig;
 2. ``gateway run`` - listening for Zenoh on ``--endpoint`` (default ``tcp/127.0.0.1:7447``);
 3. ``gateway.telemetry record`` - the recording of ``rig/<id>/**``;
-4. ``controller run --exit-when-done`` - the drilling program (Article 2 style experiment).
+4. ``controller run --exit-when-done`` - the drilling program (Article 2 style experiment), which
+   waits in WAIT_START until ``controller program start`` - run by the bench as an operator would
+   run it - publishes ``cmd/program`` start.
 
 It prints one live progress line, ends when the controller is DONE, at the rig-time bound
 (``--duration``: then the controller is asked to finish: pull off, stop rotation) or on Ctrl-C,
@@ -167,6 +169,9 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
                               "--out", str(run_dir / "recording.mcap"), "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
+        # The operator's start (cmd/program), confirmed through state/controller.
+        "program": _python_m("controller", "program", "start", "-e", ep, *zargs, "--rig-id", opts.rig_id,
+                             "--timeout", f"{ProcessSet.STARTUP_TIMEOUT_S:g}"),
     }
 
 

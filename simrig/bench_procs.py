@@ -125,11 +125,21 @@ class ProcessSet:
                 rec = self.start("recorder", cmds["recorder"])
                 log_path = self.run_dir / "recorder.log"
                 self._wait_for("recorder", lambda: b"recording rig/" in log_path.read_bytes(), rec)
-                self.start("controller", cmds["controller"])
+                ctl = self.start("controller", cmds["controller"])
+                self._operator_start(cmds["program"], ctl)
                 return self._watch(duration_s, speed, stop)
             finally:
                 for sub in subs:
                     sub.undeclare()
+
+    def _operator_start(self, cmd: list[str], ctl: Child) -> None:
+        """Start the program as an operator does: ``controller program start`` (cmd/program)."""
+        log_path = self.run_dir / "program.log"
+        status = self.run_tool(cmd, log_path)
+        if status != 0:
+            why = f"exited with {ctl.popen.returncode}" if ctl.popen.poll() is not None else "is running"
+            raise ConfigError(f"the operator start failed with status {status} (see {log_path}; the controller {why})")
+        logger.info("program started: %s", log_path.read_text().strip())
 
     # --- watching ---------------------------------------------------------------------------
     def _on_ctl(self, sample: zenoh.Sample) -> None:

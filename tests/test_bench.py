@@ -58,7 +58,7 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
     out = proc.communicate(timeout=110)[0].decode()
     run = _run_dir(tmp_path)
     for name in ("recording.mcap", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
-                 "gateway.log", "controller.log", "recorder.log", "gateway.toml"):
+                 "gateway.log", "controller.log", "recorder.log", "gateway.toml", "program.log"):
         assert (run / name).stat().st_size > 0, name
     # The recording is MCAP: the mcap library's reader sees JSON channels with JSON Schemas for
     # meas and state/gateway, and every meas seq of the gateway's run.
@@ -150,6 +150,11 @@ def test_commands_use_vcan_or_the_simrigs_remote_server(tmp_path: Path) -> None:
     assert "--no-founder" in remote["simrig"] and "AB" in remote["simrig"]
     ctl = remote["controller"]
     assert ctl[ctl.index("--torque-limit") + 1] == "4.5" and ctl[ctl.index("--seeker") + 1] == "wob_rpm"
+    # The controller waits for an operator; the bench starts it as one would (cmd/program start).
+    assert "--start" not in ctl
+    program = remote["program"]
+    assert program[3:5] == ["program", "start"] and program[program.index("--rig-id") + 1] == opts.rig_id
+    assert program[program.index("-e") + 1] == opts.endpoint
     vcan = commands(opts, tmp_path, can_port=None)
     assert ["-i", "socketcan", "-c", "vcan0"] == vcan["simrig"][4:8] == vcan["gateway"][4:8]
 

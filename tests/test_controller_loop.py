@@ -20,10 +20,19 @@ from gateway_rig import RigHarness
 
 from controller.loop import ControllerLoop
 from controller.program import Phase, ProgramStatus
+from controller.program_cli import send_program_command
 from controller.runconfig import ControllerConfig, build_program
 from controller.state_contract import gateway_health, status_payload
 from gateway.config import GatewayConfig, Timeouts
-from gateway.contract.payloads import ENCODING, telemetry
+from gateway.contract.payloads import (
+    ENCODING,
+    HoistCommand,
+    HoistMode,
+    ProgramAction,
+    ProgramCommand,
+    pack,
+    telemetry,
+)
 
 
 class LoopRig:
@@ -32,12 +41,14 @@ class LoopRig:
     #: Longest wall wait for the controller to handle one measurement, s.
     STEP_WAIT_S = 0.05
 
-    def __init__(self, **loop_options: Any) -> None:
+    def __init__(self, start: bool = True, **loop_options: Any) -> None:
         # Generous rig-time timeouts: the test thread and the loop thread share one GIL.
         cfg = replace(GatewayConfig(), timeouts=Timeouts(watchdog_s=2.0, command_ttl_s=1.0, future_tolerance_s=0.5))
         self.rig = RigHarness(cfg, seed=3)
         self.rig.gateway.core.tare_kg = 30.0  # the simulated frame weight, as the bench configures it
         self.program = build_program(ControllerConfig())
+        if start:
+            self.program.start()  # as ``controller run --start``
         self.loop = ControllerLoop(self.rig.client, self.rig.keys, self.program, state_hz=20.0, meas_timeout_s=2.0,
                                    **loop_options)
         self.loop.GATEWAY_STATE_TIMEOUT_S = 1.0
@@ -187,5 +198,74 @@ def test_gateway_health(state: dict[str, Any], healthy: bool) -> None:
 
 def test_status_payload_has_no_non_finite_numbers() -> None:
     payload = status_payload(ProgramStatus(), seq=1)
-    assert payload["objective"] is None and payload["phase"] == "wait_gateway"
+    assert payload["objective"] is None and payload["phase"] == "wait_start"
     assert all(not isinstance(v, float) or v == v for v in payload.values())
+
+
+class Operator:
+    """An operator's session (the gateway test session, a second one on the wire) that runs
+    ``send_program_command`` in a thread while the test keeps stepping the rig."""
+
+    def __init__(self, lr: LoopRig, action: ProgramAction) -> None:
+        self.phase: str | None = None
+        self.error: Exception | None = None
+        self.thread = threading.Thread(target=self._send, args=(lr, action), daemon=True)
+        self.thread.start()
+
+    def _send(self, lr: LoopRig, action: ProgramAction) -> None:
+        try:
+            self.phase = send_program_command(lr.rig.gw_session, lr.rig.keys, action, timeout_s=30.0)
+        except Exception as e:  # reported by the test
+            self.error = e
+
+    def done(self) -> bool:
+        return not self.thread.is_alive()
+
+
+def test_without_start_nothing_moves_until_the_operator_starts_and_stop_pulls_off() -> None:
+    """The held-out-client view of issue 9 item 5: a controller that was not started commands
+    nothing (no cmd/hoist, no cmd/topdrive, no tare) whatever arrives on cmd/program but a fresh
+    ``start``; ``stop`` while the bit is on bottom pulls off, stops rotation and ends in DONE."""
+    lr = LoopRig(start=False)
+    hoist: list[HoistCommand] = []
+    subs = [lr.rig.client.declare_subscriber(lr.rig.keys.cmd_hoist,
+                                             lambda s: hoist.append(HoistCommand.from_payload(s.payload.to_bytes()))),
+            lr.rig.client.declare_subscriber(lr.rig.keys.cmd_topdrive, lambda s: hoist.append(s))]  # type: ignore
+    try:
+        gw = lr.rig.gateway
+        pos0 = lr.rig.node.rig.state.block_pos_m
+        lr.step(200)
+        t = lr.rig.t
+        bad = [b"\xc1", pack({"action": "go", "seq": 1, "t": t}), pack({"action": "start", "seq": True, "t": t}),
+               pack({"action": "start", "seq": 2}), b"\x83\xa6action\xa5start\xa3seq\x03\xa1t\xcb\x7f\xf8" + bytes(6),
+               ProgramCommand(ProgramAction.START, 4, t - 60.0).to_payload(),  # stale
+               ProgramCommand(ProgramAction.START, 5, t + 60.0).to_payload()]  # future
+        for data in bad:
+            lr.rig.gw_session.put(lr.rig.keys.cmd_program, data, encoding=ENCODING)
+        lr.step_until(lambda: lr.loop.program_gate.rejected_total >= len(bad), max_steps=1000)
+        lr.step(300)
+        gate = lr.loop.program_gate
+        assert gate.rejected == {"malformed": 5, "stale": 1, "future": 1} and gate.accepted == 0
+        assert lr.program.phase is Phase.WAIT_START and lr.thread.is_alive()
+        assert lr.states[-1]["phase"] == "wait_start" and lr.states[-1]["program_commands_rejected"] == 7
+        assert hoist == [] and sum(gw.health.commands_accepted.values()) == 0
+        assert gw.core.tare_kg == 30.0 and lr.loop.stats.tare_queries == 0
+        assert abs(lr.rig.node.rig.state.block_pos_m - pos0) < 1e-4
+
+        op = Operator(lr, ProgramAction.START)
+        lr.step_until(op.done, max_steps=3000)
+        assert op.error is None and op.phase != "wait_start", op.error
+        lr.step_until(lambda: lr.program.phase is Phase.RAMP_RPM and lr.rig.node.rig.state.on_bottom,
+                      max_steps=4000)
+        assert gw.core.tare_kg != 30.0 and any(c.mode is not HoistMode.HOLD for c in hoist
+                                               if isinstance(c, HoistCommand))
+        op = Operator(lr, ProgramAction.STOP)
+        lr.step_until(lambda: op.done() and lr.program.phase is Phase.DONE, max_steps=4000)
+        assert op.error is None, op.error
+        st = lr.rig.node.rig.state
+        assert not st.on_bottom and abs(st.rpm_true) < 2.0
+        assert lr.thread.is_alive()  # an operator's stop ends the program, not the process
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        lr.close()

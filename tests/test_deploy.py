@@ -25,7 +25,7 @@ pytestmark = pytest.mark.timeout(60)
 REPO = Path(__file__).resolve().parents[1]
 DEPLOY = REPO / "deploy"
 CERT_SCRIPT = DEPLOY / "tls" / "make-rig-certs.sh"
-IDENTITIES = ("router", "gateway", "controller", "telemetry")
+IDENTITIES = ("router", "gateway", "controller", "operator", "telemetry")
 SERVICES = ("rigbus-router.service", "rigbus-gateway.service", "rigbus-controller.service")
 
 
@@ -121,7 +121,7 @@ def test_rendered_configs_are_valid_zenoh_configs(secrets: Path, tmp_path: Path)
         tls = json.loads(conf.get_json("transport/link/tls"))
         assert tls["enable_mtls"] is True and Path(tls["root_ca_certificate"]) == secrets / "ca.pem"
         assert (tmp_path / f"{name}.json5").stat().st_mode & 0o077 == 0
-    for identity in ("gateway", "controller", "telemetry"):
+    for identity in ("gateway", "controller", "operator", "telemetry"):
         usrpwd = json.loads(confs[identity].get_json("transport/auth/usrpwd"))
         assert usrpwd["user"] == identity
         assert usrpwd["password"] == (secrets / f"{identity}.password").read_text()
@@ -153,19 +153,28 @@ def test_router_acl_lets_only_the_controller_put_commands(secrets: Path, tmp_pat
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     assert all(r["permission"] == "allow" for r in acl["rules"])  # deny-by-default, allow-lists only
     subjects = {s["id"]: s for s in acl["subjects"]}
-    for identity in ("gateway", "controller", "telemetry"):
+    for identity in ("gateway", "controller", "operator", "telemetry"):
         assert subjects[identity]["cert_common_names"] == [identity]
         assert subjects[identity]["usernames"] == [identity]
     cmd = "rig/rigT/cmd/**"
-    assert _grants(acl, "controller", "put", "ingress", cmd)
     assert not _grants(acl, "gateway", "put", "ingress", cmd)
     assert not _grants(acl, "telemetry", "put", "ingress", cmd)
+    # Drives: the controller only. The program's start/stop: the operator only. E-stop and reset: both.
+    for suffix, writers in (("hoist", {"controller"}), ("topdrive", {"controller"}), ("program", {"operator"}),
+                            ("estop", {"controller", "operator"}), ("reset", {"controller", "operator"})):
+        granted = {i for i in ("gateway", "controller", "operator", "telemetry")
+                   if _grants(acl, i, "put", "ingress", f"rig/rigT/cmd/{suffix}")}
+        assert granted == writers, suffix
+    for message, key in (("query", "rig/rigT/tare"), ("liveliness_token", "rig/rigT/**"),
+                         ("put", "rig/rigT/state/**"), ("put", "rig/rigT/meas"), ("delete", "rig/rigT/**")):
+        assert not _grants(acl, "operator", message, "ingress", key), (message, key)
+    assert _grants(acl, "operator", "declare_subscriber", "ingress", "rig/rigT/state/controller")
     assert not _grants(acl, "telemetry", "delete", "ingress", "rig/rigT/**")
     assert not _grants(acl, "telemetry", "query", "ingress", "rig/rigT/tare")
     assert not _grants(acl, "telemetry", "liveliness_token", "ingress", "rig/rigT/**")
     assert _grants(acl, "telemetry", "declare_subscriber", "ingress", "rig/rigT/**")
     # Another rig's keys are out of every identity's reach.
-    for identity in ("gateway", "controller", "telemetry"):
+    for identity in ("gateway", "controller", "operator", "telemetry"):
         assert not _grants(acl, identity, "declare_subscriber", "ingress", "rig/other/**")
 
 
@@ -204,7 +213,8 @@ def test_shipped_rig_configs_are_the_rendered_templates() -> None:
     """deploy/rig/zenoh/*.json5 are regenerated, never hand-edited (the command is in docs/deploy.md)."""
     dep = renderer.RigDeployment(
         rig_id="rig1", secrets_dir=Path("/etc/rigbus/tls"), router_listen=["tls/0.0.0.0:7447"],
-        router_connect=["tls/localhost:7447"], connect_for={"telemetry": ["tls/rig-edge.local:7447"]},
+        router_connect=["tls/localhost:7447"],
+        connect_for={"telemetry": ["tls/rig-edge.local:7447"], "operator": ["tls/rig-edge.local:7447"]},
         with_passwords=False,
     )
     for name, text in renderer.render_all(dep).items():
@@ -362,7 +372,7 @@ def test_install_stages_units_secrets_and_configs(tmp_path: Path) -> None:
         staged = (root / "etc/rigbus" / toml.name).read_text()
         assert re.findall(r'^rig_id = "([^"]*)"', staged, re.M) == ["rigI"], toml.name
     router = json.loads(zenoh.Config.from_file(str(root / "etc/rigbus/zenoh/router.json5")).get_json("access_control"))
-    assert router["rules"] and "rig/rigI/cmd/**" in json.dumps(router["rules"])
+    assert router["rules"] and "rig/rigI/cmd/hoist" in json.dumps(router["rules"])
     # Re-running keeps the operator's edits and the rig's secrets.
     (root / "etc/rigbus/gateway.env").write_text("RIGBUS_GATEWAY_ARGS=edited\n")
     before = (root / "etc/rigbus/tls/controller.key").read_bytes()
@@ -444,7 +454,7 @@ def test_every_contract_key_has_a_writer_in_the_acl(secrets: Path, tmp_path: Pat
                 and name != "root"}
     assert len(concrete) >= 10
     for name, key in concrete.items():
-        writers = [identity for identity in ("gateway", "controller")
+        writers = [identity for identity in ("gateway", "controller", "operator")
                    for message in ("put", "declare_queryable", "liveliness_token")
                    if _grants(acl, identity, message, "ingress", key)]
         assert writers, f"no identity may write {name} ({key})"

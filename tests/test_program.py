@@ -106,18 +106,44 @@ def make_bench(config: ControllerConfig | None = None, seed: int = 1, rig: LabRi
                **bench: object) -> Bench:
     program = build_program(config or ControllerConfig())
     b = Bench(program, LabRig(rig or LabRigConfig(), rng=seed), **bench)  # type: ignore[arg-type]
+    assert program.start()
     program.gateway_ready()
     return b
 
 
 def test_starts_silent_until_gateway_ready() -> None:
     program = build_program(ControllerConfig())
+    assert program.start()
     bench = Bench(program, LabRig(LabRigConfig(), rng=0))
     for _ in range(10):
         assert bench.step() == SILENT
     assert program.phase is Phase.WAIT_GATEWAY
     program.gateway_ready()
     assert program.phase is Phase.TARE
+
+
+def test_waits_for_the_operator_start_whatever_the_gateway_says() -> None:
+    """No start, no motion: gateway_ready, resumes and a loaded bit never leave WAIT_START."""
+    program = build_program(ControllerConfig())
+    bench = Bench(program, LabRig(LabRigConfig(), rng=0))
+    assert program.phase is Phase.WAIT_START
+    for i in range(500):
+        program.gateway_ready()
+        if i % 100 == 50:
+            program.halt("gateway state SAFE_STOP")
+        assert bench.step(on_bottom=i % 2 == 0) == SILENT
+    assert program.phase is Phase.WAIT_START and program.status.halts == 0
+    assert program.start() and program.phase is Phase.WAIT_GATEWAY
+    assert not program.start()  # a second start changes nothing
+    program.gateway_ready()
+    assert program.phase is Phase.TARE
+
+
+def test_stop_while_waiting_for_start_is_done_for_good() -> None:
+    program = build_program(ControllerConfig())
+    program.request_stop()
+    assert program.phase is Phase.DONE
+    assert not program.start() and program.phase is Phase.DONE
 
 
 def test_full_run_in_concrete_a_climbs_to_the_founder_point() -> None:
@@ -195,6 +221,7 @@ def test_request_stop_while_drilling_pulls_off_then_stops_rotation() -> None:
 
 def test_request_stop_before_drilling_goes_to_done_without_rotating() -> None:
     program = build_program(ControllerConfig())
+    program.start()
     program.request_stop()
     assert program.phase is Phase.DONE
     program.gateway_ready()

@@ -3,7 +3,9 @@ and access control, real Zenoh client sessions with the rig's identities, and en
 real gateway, simulated rig and controller processes behind it.
 
 Shows: unauthenticated sessions are refused; the telemetry identity (and the gateway identity)
-cannot put commands, spoof liveliness or tare, but can read; the controller can command.
+cannot put commands, spoof liveliness or tare, but can read; the controller can command the
+drives; only the operator identity can start the program (cmd/program), and it can e-stop and
+reset but not move a drive.
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ block = zenoh.CongestionControl.BLOCK
 with zenoh.open(zenoh.Config.from_file(config_file)) as s:
     pub = s.declare_publisher(root + "/cmd/hoist", congestion_control=block)
     for i in range(n):
-        for suffix in ("cmd/hoist", "cmd/topdrive", "cmd/reset", "cmd/estop"):
+        for suffix in ("cmd/hoist", "cmd/topdrive", "cmd/reset", "cmd/estop", "cmd/program"):
             s.put(root + "/" + suffix, tag.encode(), congestion_control=block)
         pub.put(tag.encode())
         s.delete(root + "/cmd/hoist")
@@ -132,6 +134,30 @@ def test_crossed_credentials_cannot_command(
     with zenoh.open(conf) as s:
         for i in range(30):
             s.put(secure_rig.keys.cmd_hoist, hoist_payload(tag.decode(), i + 1), congestion_control=BLOCK)
+    controller_marker(secure_rig, gateway_inbox)
+    time.sleep(GRACE_S)
+    assert gateway_inbox.containing(tag) == []
+
+
+@pytest.mark.parametrize(
+    ("identity", "suffix", "arrives"),
+    [("operator", "cmd/program", True), ("operator", "cmd/estop", True), ("operator", "cmd/reset", True),
+     ("operator", "cmd/hoist", False), ("operator", "cmd/topdrive", False), ("controller", "cmd/program", False),
+     ("telemetry", "cmd/program", False)],
+)
+def test_only_the_operator_starts_the_program(
+    secure_rig: SecureRig, gateway_inbox: Inbox, identity: str, suffix: str, arrives: bool
+) -> None:
+    """cmd/program: the operator identity only (the controller cannot start itself); the operator
+    may also e-stop and reset, but never drive the hoist or the top drive."""
+    tag = f"{identity}-{suffix}-{uuid.uuid4().hex}".encode()
+    key = f"{secure_rig.keys.root}/{suffix}"
+    with zenoh.open(secure_rig.config(identity)) as s:
+        if arrives:
+            assert put_until_received(s, key, tag, gateway_inbox, tag), f"{identity} could not put {suffix}"
+            return
+        for _ in range(30):
+            s.put(key, tag, congestion_control=BLOCK)
     controller_marker(secure_rig, gateway_inbox)
     time.sleep(GRACE_S)
     assert gateway_inbox.containing(tag) == []
@@ -414,38 +440,76 @@ IMPOSTOR_MIN_S = 5.0
 IMPOSTOR_FACTOR = 1.5
 
 
-def start_controller(rig: SecureRig, identity: str) -> Proc:
+#: How long a controller that nobody started is watched for motion, s.
+NOT_STARTED_WINDOW_S = 3.0
+
+
+def start_controller(rig: SecureRig, identity: str, *extra: str) -> Proc:
     """The real ``python -m controller run`` with ``identity``'s secure config (stopped by the test)."""
     return Proc.start(f"controller[{identity}]", [
         sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id,
         "--zenoh-config", str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint,
-        "--wall-duration", str(CONTROLLER_MOVE_TIMEOUT_S + 30),  # a bound even if the test dies
+        "--wall-duration", str(CONTROLLER_MOVE_TIMEOUT_S + 60), *extra,  # a bound even if the test dies
     ])
 
 
-@pytest.mark.timeout(180)
+def operator_program(rig: SecureRig, identity: str, action: str, timeout_s: float) -> subprocess.CompletedProcess:
+    """``python -m controller program ACTION`` with ``identity``'s secure config."""
+    return subprocess.run(
+        [sys.executable, "-m", "controller", "program", action, "--rig-id", rig.keys.rig_id,
+         "--zenoh-config", str(rig.configs / f"{identity}.json5"), "--timeout", str(timeout_s)],
+        cwd=REPO, capture_output=True, text=True, timeout=timeout_s + 30,
+    )
+
+
+def controller_phases(rig: SecureRig) -> tuple[zenoh.Session, zenoh.Subscriber, list[str]]:
+    """A telemetry session recording the phases of ``state/controller`` (close the session after use)."""
+    phases: list[str] = []
+    session = zenoh.open(rig.config("telemetry"))
+    sub = session.declare_subscriber(rig.keys.state_controller,
+                                     lambda s: phases.append(str(telemetry(s.payload.to_bytes())["phase"])))
+    return session, sub, phases
+
+
+@pytest.mark.timeout(240)
 def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: LiveRig) -> None:
-    """The real controller program with its own identity tags bottom (the hoist moves down); the
-    same program with the telemetry identity gets in but, for longer than that took, moves nothing: neither
-    its tare nor any command reaches the gateway."""
+    """The real controller started without ``--start`` waits in WAIT_START and sends nothing, also
+    when the telemetry identity publishes ``start``; once the operator identity does, the program
+    tags bottom (the hoist moves down). The same program with the telemetry identity and
+    ``--start`` gets in but, for longer than that took, moves nothing: neither its tare nor any
+    command reaches the gateway."""
     watch = live_rig.watch
     watch.settle()
-    accepted0, pos0 = watch.accepted(), watch.block_pos_m()
+    handled0, pos0 = watch.handled(), watch.block_pos_m()
+    tel, sub, phases = controller_phases(live_rig.rig)
     real = start_controller(live_rig.rig, "controller")
-    t0 = time.monotonic()
     try:
+        assert watch.wait(lambda: "wait_start" in phases, CONTROLLER_MOVE_TIMEOUT_S), "".join(real.lines)[-2000:]
+        time.sleep(NOT_STARTED_WINDOW_S)
+        refused = operator_program(live_rig.rig, "telemetry", "start", timeout_s=NOT_STARTED_WINDOW_S)
+        assert refused.returncode == 1 and "did not confirm start" in refused.stderr, refused.stderr
+        assert "Traceback" not in refused.stderr
+        # Nothing reached the gateway (no command, no tare) and nothing moved.
+        assert watch.handled() == handled0 and abs(watch.block_pos_m() - pos0) < 1e-3, watch.transitions()
+        assert set(phases) == {"wait_start"}, phases
+        accepted0 = watch.accepted()
+        t0 = time.monotonic()
+        started = operator_program(live_rig.rig, "operator", "start", timeout_s=30.0)
+        assert started.returncode == 0, started.stderr
         moved = watch.wait(lambda: watch.accepted_unlocked() > accepted0 + 50
                            and watch.block_pos_unlocked() - pos0 > 2e-3, CONTROLLER_MOVE_TIMEOUT_S)
         needed_s = time.monotonic() - t0
     finally:
         real.stop(timeout_s=20.0)
+        sub.undeclare()
+        tel.close()
     output = "".join(real.lines)
     assert moved, (watch.state, output[-2000:])
     assert "Traceback" not in output, output[-2000:]
 
     watch.settle()
     handled1, pos1 = watch.handled(), watch.block_pos_m()
-    impostor = start_controller(live_rig.rig, "telemetry")
+    impostor = start_controller(live_rig.rig, "telemetry", "--start")
     try:
         # The commands would move the hoist down (+); only the gateway's own safety reactions (a
         # safe stop lifts off, e.g. when a starved simrig's status frames come late) may move it, up.

@@ -136,6 +136,7 @@ def run(
     rig = OfflineLabRig(cfg, np.random.default_rng(seed))
     program = DrillingProgram(ps.program_config(), lambda wob0, rpm0: make_seeker(exp, wob0), exp.wob0_kg, 200.0)
     t_filt = MovingAverage(max(1, int(round(program.seeker.config.reactive_avg_s / cfg.dt_s))))
+    program.start()  # offline: the "operator" starts at once
     program.gateway_ready()
     out = Article2Run(exp, Trace(COLUMNS), seed)
     every = int(round(1.0 / (ROW_HZ * cfg.dt_s)))

@@ -5,7 +5,7 @@
 #
 # Writes into OUTDIR (created with mode 700):
 #   ca.pem, ca.key                 the rig CA (self-signed, 10 years); keep ca.key offline
-#   <id>.pem, <id>.key             for id in router gateway controller telemetry:
+#   <id>.pem, <id>.key             for id in router gateway controller operator telemetry:
 #                                  leaf cert signed by the rig CA, CN = <id> (the identity the
 #                                  router's access control matches in cert_common_names)
 #   <id>.password                  random usrpwd password of <id> (one line, no newline)
@@ -17,7 +17,7 @@
 # deleting its files and re-running. Needs openssl (>= 1.1.1).
 set -euo pipefail
 
-IDENTITIES=(router gateway controller telemetry)
+IDENTITIES=(router gateway controller operator telemetry)
 DAYS_CA=3650
 DAYS_LEAF=825
 

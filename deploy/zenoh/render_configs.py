@@ -7,7 +7,8 @@ Usage (on the rig edge computer, after ``deploy/tls/make-rig-certs.sh``)::
         --out-dir /etc/rigbus/zenoh --router-listen tls/0.0.0.0:7447 \\
         --router-connect tls/localhost:7447 --connect-for telemetry=tls/rig-edge.local:7447
 
-writes ``router.json5``, ``gateway.json5``, ``controller.json5`` and ``telemetry.json5``. Every
+writes ``router.json5``, ``gateway.json5``, ``controller.json5``, ``operator.json5`` and
+``telemetry.json5``. Every
 placeholder is substituted with a JSON-encoded value (paths, endpoints, passwords), so no value
 can break out of its string; the rig id is validated as one key chunk before it is substituted
 into key expressions. Standard library only: an operator can run it with the system python3.
@@ -30,8 +31,8 @@ from pathlib import Path
 logger = logging.getLogger(__name__)
 
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
-#: The client identities (one client config each); the router is the fourth identity.
-CLIENT_IDENTITIES = ("gateway", "controller", "telemetry")
+#: The client identities (one client config each); the router is the fifth identity.
+CLIENT_IDENTITIES = ("gateway", "controller", "operator", "telemetry")
 #: Password written into configs rendered without secrets (the shipped examples).
 PLACEHOLDER_PASSWORD = "CHANGE-ME-run-make-rig-certs"
 # Same rule as gateway.contract.keys.validate_rig_id (this script must not import the package).
@@ -105,7 +106,7 @@ def render_router(dep: RigDeployment) -> str:
 
 
 def render_client(dep: RigDeployment, identity: str) -> str:
-    """The json5 text of client ``identity`` (gateway, controller or telemetry)."""
+    """The json5 text of client ``identity`` (gateway, controller, operator or telemetry)."""
     if identity not in CLIENT_IDENTITIES:
         raise RenderError(f"identity {identity!r} is not one of {CLIENT_IDENTITIES}")
     return _template("client.json5.in").substitute(

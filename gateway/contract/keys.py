@@ -4,8 +4,9 @@ Key space (``<rig_id>`` from config, default ``sim0``)::
 
     rig/<rig_id>/cmd/hoist          controller -> gateway   hoist command
     rig/<rig_id>/cmd/topdrive       controller -> gateway   top-drive command
-    rig/<rig_id>/cmd/estop          anyone allowed -> gateway  e-stop (latched)
-    rig/<rig_id>/cmd/reset          controller -> gateway   clear e-stop / faults
+    rig/<rig_id>/cmd/estop          controller, operator -> gateway  e-stop (latched)
+    rig/<rig_id>/cmd/reset          controller, operator -> gateway   clear e-stop / faults
+    rig/<rig_id>/cmd/program        operator -> controller  start / stop the drilling program
     rig/<rig_id>/meas               gateway, one map per rig cycle
     rig/<rig_id>/state/gateway      gateway health, >= 2 Hz
     rig/<rig_id>/state/controller   controller state
@@ -79,6 +80,11 @@ class RigKeys:
     @property
     def cmd_reset(self) -> str:
         return self._key("cmd/reset")
+
+    @property
+    def cmd_program(self) -> str:
+        """``cmd/program``: the operator's start/stop of the drilling program (read by the controller)."""
+        return self._key("cmd/program")
 
     @property
     def meas(self) -> str:

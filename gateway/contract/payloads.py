@@ -218,6 +218,39 @@ class ResetCommand:
         return pack({"seq": self.seq, "t": self.t})
 
 
+class ProgramAction(StrEnum):
+    """What an operator asks of the drilling program on ``cmd/program``."""
+
+    START = "start"  # leave WAIT_START: tare, tag bottom and drill
+    STOP = "stop"  # finish safely: pull off bottom, stop rotation, DONE
+
+
+@dataclass(frozen=True, slots=True)
+class ProgramCommand:
+    """``cmd/program``: {action: "start" | "stop", seq, t} (operator -> controller).
+
+    ``t`` is rig time (e.g. the newest ``meas.t``); the controller rejects stale, future and
+    out-of-order commands like the gateway does (``controller/operator.py``).
+    """
+
+    action: ProgramAction
+    seq: int
+    t: float
+
+    @classmethod
+    def from_payload(cls, data: bytes | bytearray | memoryview) -> ProgramCommand:
+        obj = unpack(data)
+        text = _require(obj, "action")
+        try:
+            action = ProgramAction(text)
+        except ValueError:
+            raise PayloadError(f'field "action" must be one of start, stop, got {text!r}') from None
+        return cls(action, get_seq(obj), get_number(obj, "t"))
+
+    def to_payload(self) -> bytes:
+        return pack({"action": self.action.value, "seq": self.seq, "t": self.t})
+
+
 # --- telemetry -----------------------------------------------------------------------------
 @dataclass(slots=True)
 class Measurement:

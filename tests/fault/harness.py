@@ -540,8 +540,10 @@ class RigProcesses:
 
     def start_controller(self) -> Proc:
         self._retire(self.controller)
-        self.controller = Proc("controller", [PYTHON, "-m", "controller", "run", "-e", self.router, "-l", loopback(),
-                                              "--rig-id", self.rig_id, "--config", str(self.dir / "controller.toml"),
+        # --start: the fault suite plays the operator who started the program.
+        self.controller = Proc("controller", [PYTHON, "-m", "controller", "run", "--start", "-e", self.router,
+                                              "-l", loopback(), "--rig-id", self.rig_id,
+                                              "--config", str(self.dir / "controller.toml"),
                                               "--wall-duration", str(self.opts.max_wall_s)], self.dir).start()
         return self.controller
 
