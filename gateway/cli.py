@@ -24,7 +24,7 @@ import zenoh
 from can.cli import create_bus_from_namespace
 
 from gateway.config import GatewayConfig, load_config
-from gateway.contract.cli_main import CliParser, run_main
+from gateway.contract.cli_main import CliParser, prepare_parser, run_main
 from gateway.contract.cli_options import (
     add_can_arguments,
     add_zenoh_arguments,
@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True)
     add_run_parser(subparsers)
     add_bench_parser(subparsers)
-    return parser
+    return prepare_parser(parser)
 
 
 def gateway_config(args: argparse.Namespace) -> GatewayConfig:

@@ -25,7 +25,7 @@ from types import FrameType
 
 import zenoh
 
-from gateway.contract.cli_main import CliParser, run_main
+from gateway.contract.cli_main import CliParser, prepare_parser, run_main
 from gateway.contract.cli_options import add_zenoh_arguments, make_config, resolve_config_file, zenoh_error_text
 from gateway.contract.errors import ConfigError
 
@@ -153,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="rigbus logs at INFO by default (--log-level); zenoh's own (Rust) log follows "
                               "RUST_LOG, e.g. RUST_LOG=zenoh::net::routing::interceptor=debug")
     add_zenoh_arguments(parser)
-    return parser
+    return prepare_parser(parser)
 
 
 def run_router(args: argparse.Namespace) -> int:
