@@ -20,6 +20,7 @@ from typing import Any
 
 import can
 import zenoh
+import zenoh.ext
 
 from gateway.canlink import BusFactory, CanLink
 from gateway.commands import CommandKind
@@ -39,6 +40,8 @@ from gateway.rigclock import RigClockSource
 logger = logging.getLogger(__name__)
 #: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).
 FRAME_LOG_LEVEL = 9
+#: ``meas`` samples per rig second: one per RIG_CLOCK cycle (rig.dbc GenMsgCycleTime 20 ms).
+MEAS_RATE_HZ = 50.0
 #: Frames the gateway itself transmits; seen on the bus they come from another node and are ignored.
 OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD"})
 
@@ -101,8 +104,7 @@ class Gateway:
         """
         s, k = self.session, self.keys
         enc = zenoh.Encoding(ENCODING)
-        self._pub_meas = s.declare_publisher(k.meas, encoding=enc, congestion_control=zenoh.CongestionControl.DROP,
-                                             express=True)
+        self._pub_meas = self._declare_meas_publisher(enc)
         self._pub_state = s.declare_publisher(k.state_gateway, encoding=enc,
                                               congestion_control=zenoh.CongestionControl.DROP)
         for kind in CommandKind:
@@ -119,6 +121,25 @@ class Gateway:
         self._thread.start()
         self.link.start()
         logger.warning("gateway for rig %s started on %s", self.cfg.rig_id, self.bus_description or "CAN")
+
+    def _declare_meas_publisher(self, enc: zenoh.Encoding) -> Any:
+        """The ``meas`` publisher: with a bounded cache of past samples, so subscribers recover a partition.
+
+        The cache (``publish.meas_history_s`` at 50 Hz) answers the queries of advanced subscribers
+        (``python -m gateway.telemetry record``) that detected a gap through the heartbeat; plain
+        subscribers see an ordinary publisher. A cache of 0 declares a plain publisher.
+        """
+        pub_cfg = self.cfg.publish
+        samples = int(round(pub_cfg.meas_history_s * MEAS_RATE_HZ))
+        if samples <= 0:
+            return self.session.declare_publisher(self.keys.meas, encoding=enc,
+                                                  congestion_control=zenoh.CongestionControl.DROP, express=True)
+        return zenoh.ext.declare_advanced_publisher(
+            self.session, self.keys.meas, encoding=enc, congestion_control=zenoh.CongestionControl.DROP,
+            express=True, cache=zenoh.ext.CacheConfig(max_samples=samples),
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=pub_cfg.miss_heartbeat_s),
+            publisher_detection=True,
+        )
 
     def stop(self) -> None:
         """Stop the threads, command the drives to stop (hoist quick stop, top drive ramp down), close."""

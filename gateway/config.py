@@ -104,6 +104,12 @@ class PublishConfig:
     """Zenoh publication rates."""
 
     state_hz: float = 5.0  # state/gateway rate (wall), >= 2 Hz by contract
+    #: ``meas`` samples kept by the gateway's publisher cache, in rig seconds at 50 Hz (0: none).
+    #: A recorder cut off by a network partition asks for the samples it missed when the link
+    #: heals (Zenoh advanced publisher/subscriber); a cut longer than this loses the oldest ones.
+    meas_history_s: float = 60.0
+    #: Period of the publisher's heartbeat that lets subscribers detect missed samples, wall s.
+    miss_heartbeat_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -155,7 +161,7 @@ _SECTIONS: dict[str, type] = {
     "publish": PublishConfig,
 }
 #: Fields that may be zero or negative (all others must be finite and > 0).
-_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg", "flow_lpm"}
+_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg", "flow_lpm", "meas_history_s"}
 
 
 def _section(name: str, cls: type, table: Any) -> Any:
