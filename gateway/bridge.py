@@ -10,6 +10,8 @@ silent is extrapolated so timeouts still fire (``"extrapolated"``).
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import logging
 import queue
 import threading
@@ -32,6 +34,7 @@ from gateway.contract.payloads import ENCODING, pack
 from gateway.contract.rxcounter import ResyncingCounterTracker
 from gateway.contract.states import GatewayState
 from gateway.control import ControlCore, CycleResult, DriveCommands
+from gateway.estop_path import EstopPath
 from gateway.health import Health
 from gateway.latch import EstopLatchFile
 from gateway.report import config_report, state_report
@@ -51,6 +54,7 @@ class Event(Enum):
     COMMAND = "command"
     LINK = "link"
     TARE = "tare"
+    WAKE = "wake"  # an e-stop is waiting in its own path (gateway/estop_path.py)
 
 
 class Gateway:
@@ -85,6 +89,9 @@ class Gateway:
             self.core.supervisor.on_estop("persisted", 0.0)
             self.core.decision = self.core.supervisor.decide()
         self._events: queue.Queue[tuple[Event, Any, Any]] = queue.Queue(self.QUEUE_SIZE)
+        self.estops = EstopPath()
+        self._arrival = itertools.count()  # next() is atomic under the GIL: callbacks share it
+        self._estop_arrival = -1  # arrival number of the last active e-stop handled
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._declared: list[Any] = []
@@ -180,8 +187,16 @@ class Gateway:
         self._put(Event.LINK, up, cause)
 
     def _command_handler(self, kind: CommandKind) -> Any:
+        if kind is CommandKind.ESTOP:
+            def on_estop(sample: zenoh.Sample) -> None:
+                self.estops.post(next(self._arrival), sample.payload.to_bytes())
+                # Wake the control thread; a full queue means it is busy and looks anyway.
+                with contextlib.suppress(queue.Full):
+                    self._events.put_nowait((Event.WAKE, None, None))
+            return on_estop
+
         def on_sample(sample: zenoh.Sample) -> None:
-            self._put(Event.COMMAND, kind, sample.payload.to_bytes())
+            self._put(Event.COMMAND, kind, (next(self._arrival), sample.payload.to_bytes()))
         return on_sample
 
     def _on_config_query(self, query: zenoh.Query) -> None:
@@ -205,11 +220,27 @@ class Gateway:
             if exc is not None:
                 raise exc
 
+    def _take_estops(self) -> None:
+        """Handle the e-stops waiting in their own path: before any other event (e-stop first)."""
+        if not self.estops.pending:
+            return
+        for event in self.estops.take():
+            if event.active:
+                self._estop_arrival = max(self._estop_arrival, event.arrival)
+            self._handle_command(CommandKind.ESTOP, event.data)
+
     def _dispatch(self, event: Event, a: Any, b: Any) -> None:
+        self._take_estops()
         if event is Event.FRAME:
             self._handle_frame(a)
         elif event is Event.COMMAND:
-            self._handle_command(a, b)
+            arrival, data = b
+            if a is CommandKind.RESET and arrival < self._estop_arrival:
+                # Sent before an e-stop that overtook it on the priority path: it must not clear it.
+                self.health.resets_refused["before_estop"] += 1
+                logger.warning("cmd/reset ignored: it was sent before the e-stop now latched")
+                return
+            self._handle_command(a, data)
         elif event is Event.LINK:
             self._handle_link(a, b)
         elif event is Event.TARE:
@@ -218,6 +249,7 @@ class Gateway:
     def poll(self, max_frames: int = 10000) -> int:
         """Manual mode: handle every queued event and every frame waiting on the bus; no waiting."""
         handled = 0
+        self._take_estops()
         while True:
             try:
                 event, a, b = self._events.get_nowait()
@@ -231,6 +263,7 @@ class Gateway:
             msg = self.link.recv_now(0.0)
             if msg is None:
                 break
+            self._take_estops()
             self._handle_frame(msg)
             handled += 1
         while True:  # link events raised by the frames just handled
@@ -244,7 +277,7 @@ class Gateway:
     def wait_event(self, timeout_s: float) -> bool:
         """Manual mode: block until a Zenoh event is queued (True) or ``timeout_s`` passes."""
         deadline = time.monotonic() + timeout_s
-        while self._events.empty():
+        while self._events.empty() and not self.estops.pending:
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.0005)
@@ -259,7 +292,7 @@ class Gateway:
                 event, a, b = self._events.get(timeout=min(timeout, 0.05))
                 self._dispatch(event, a, b)
             except queue.Empty:
-                pass
+                self._take_estops()
             now = time.monotonic()
             self._fallback_clock(now)
             if now >= next_state:

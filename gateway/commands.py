@@ -9,6 +9,8 @@ Rules (rig seconds, see :class:`~gateway.config.Timeouts`):
   A new stream (a publisher restarted, seq from 0) is accepted once the old stream is dead:
   no command accepted on that key for ``watchdog_s``, or the gateway went through a stop
   (:meth:`CommandGate.new_epoch`), whichever comes first.
+* a command stamped before the last stop (``t <`` the rig time of :meth:`CommandGate.new_epoch`)
+  -> ``stale``: after a stop, nothing sent before it is replayed, even within its TTL.
 * ``cmd/estop`` with ``active = true`` is never rejected for age or order: stopping is always
   the safe direction. Releasing (``active = false``) follows the normal rules.
 
@@ -80,11 +82,15 @@ class CommandGate:
         self.timeouts = timeouts
         self._last_seq: dict[CommandKind, int] = {}
         self._last_accept_s: dict[CommandKind, float] = {}
+        self._epoch_s: float | None = None
 
-    def new_epoch(self) -> None:
-        """Forget all streams (the gateway stopped): the next command of each key starts a new stream."""
+    def new_epoch(self, now_s: float | None = None) -> None:
+        """Forget all streams (the gateway stopped at rig time ``now_s``): the next command of each
+        key starts a new stream, and nothing stamped before ``now_s`` is accepted any more.
+        ``now_s = None`` (rig restarted: old stamps mean nothing) drops that floor."""
         self._last_seq.clear()
         self._last_accept_s.clear()
+        self._epoch_s = now_s
 
     def check(self, kind: CommandKind, data: bytes | bytearray | memoryview, now_s: float | None) -> Verdict:
         """Parse and judge one command payload received at rig time ``now_s``."""
@@ -105,6 +111,9 @@ class CommandGate:
             if -age_s > self.timeouts.future_tolerance_s:
                 return Verdict(kind, command, RejectReason.FUTURE,
                                f"t={command.t:.3f} s is {-age_s:.3f} s ahead of rig time {now_s:.3f} s")
+            if self._epoch_s is not None and command.t < self._epoch_s:
+                return Verdict(kind, command, RejectReason.STALE,
+                               f"t={command.t:.3f} s was sent before the stop at {self._epoch_s:.3f} s")
             last = self._last_seq.get(kind)
             stream_alive = now_s - self._last_accept_s.get(kind, -float("inf")) < self.timeouts.watchdog_s
             if last is not None and command.seq <= last and stream_alive:

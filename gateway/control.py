@@ -91,6 +91,7 @@ class ControlCore:
         self.hoist_cmd: HoistCommand | None = None
         self.hoist_cmd_time_s: float | None = None
         self.rpm_target = 0.0
+        self.rpm_cmd_time_s: float | None = None  # stamp of the top-drive command behind rpm_target
         self.rpm_out = 0.0
         self.velocity_out_m_s = 0.0
         self.decision: SafetyDecision = self.supervisor.decide()
@@ -120,7 +121,7 @@ class ControlCore:
                 logger.warning("rig clock jumped back %.3f -> %.3f s: rig restarted", self.rig_time_s,
                                frame.signals["time"])
                 self.forget_frames()
-                self.gate.new_epoch()
+                self.gate.new_epoch(None)
                 self._last_cycle_s = None
             self.rig_time_s = frame.signals["time"]
             self.speed = frame.signals.get("speed", 1.0)
@@ -185,6 +186,7 @@ class ControlCore:
         cmd = verdict.command
         t_now = now if now is not None else 0.0
         if isinstance(cmd, HoistCommand):
+            self._expire_idle_topdrive(t_now)  # before IDLE -> ACTIVE: an aged setpoint is not applied
             if cmd.mode is HoistMode.WOB and (self.hoist_cmd is None or self.hoist_cmd.mode is not HoistMode.WOB):
                 self.autodriller.reset(self.velocity_out_m_s)
             # The watchdog counts from the command's own stamp (never later than now): a late
@@ -192,7 +194,7 @@ class ControlCore:
             self.hoist_cmd, self.hoist_cmd_time_s = cmd, min(cmd.t, t_now)
             self.supervisor.on_hoist_command(t_now)
         elif isinstance(cmd, TopdriveCommand):
-            self.rpm_target = cmd.rpm
+            self.rpm_target, self.rpm_cmd_time_s = cmd.rpm, min(cmd.t, t_now)
         elif isinstance(cmd, EstopCommand):
             if cmd.active:
                 self._stop_everything()
@@ -201,6 +203,19 @@ class ControlCore:
             self._reset(t_now)
         self.decision = self.supervisor.decide()
         return verdict
+
+    def _expire_idle_topdrive(self, now_s: float) -> None:
+        """A top-drive setpoint stored in IDLE waits at most command_ttl_s for a hoist command.
+
+        In IDLE the top drive is held at 0 and a cmd/topdrive is only stored; without this it
+        would be applied whenever a hoist command came, however old.
+        """
+        t = self.rpm_cmd_time_s
+        if self.supervisor.state is GatewayState.IDLE and t is not None and \
+                now_s - t > self.cfg.timeouts.command_ttl_s:
+            logger.info("stored cmd/topdrive (%.1f rpm, t=%.3f s) aged out in IDLE", self.rpm_target, t)
+            self.rpm_target, self.rpm_cmd_time_s = 0.0, None
+            self.health.commands_expired["topdrive"] += 1
 
     def _reset(self, now_s: float) -> None:
         """cmd/reset: only with a fresh INTERLOCKS frame whose e-stop input is released."""
@@ -220,7 +235,8 @@ class ControlCore:
         self.hoist_cmd = None
         self.hoist_cmd_time_s = None
         self.rpm_target = 0.0
-        self.gate.new_epoch()
+        self.rpm_cmd_time_s = None
+        self.gate.new_epoch(self.rig_time_s)
 
     # --- the cycle -------------------------------------------------------------------------------
     def frame_age_s(self, name: str) -> float | None:
@@ -270,6 +286,7 @@ class ControlCore:
             if self.decision.state in (GatewayState.SAFE_STOP, GatewayState.ESTOP, GatewayState.LINK_LOST):
                 self._stop_everything()
         self._auto_reset(now)
+        self._expire_idle_topdrive(now)
         commands = self.drive_commands(dt)
         pump_due = self.health.cycles % self.PUMP_EVERY_CYCLES == 0 or self.decision.state is not previous_state
         if commands.hoist is not None and pump_due:

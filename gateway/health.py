@@ -66,6 +66,7 @@ class Health:
     tares: int = 0  # accepted tares
     tare_refused: Counter[str] = field(default_factory=Counter)  # by gateway.tare.TareRefusal
     resets_refused: Counter[str] = field(default_factory=Counter)  # interlocks_unknown / estop_pressed
+    commands_expired: Counter[str] = field(default_factory=Counter)  # stored setpoints that aged out
     interlock_clamps: int = 0  # hoist velocity zeroed at a travel limit
     reconnects: int = 0
     cycles: int = 0
@@ -106,6 +107,7 @@ class Health:
             "bus_errors": dict(self.bus_errors),
             "bus_errors_total": sum(self.bus_errors.values()),
             "interlock_clamps": self.interlock_clamps,
+            "commands_expired": dict(self.commands_expired),
             "tares": self.tares,
             "resets_refused": dict(self.resets_refused),
             "tare_refused": dict(self.tare_refused),

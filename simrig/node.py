@@ -11,6 +11,8 @@ Behaviour a gateway can rely on (rig.dbc documents it):
 * HOIST_CMD / TOPDRIVE_CMD: ``enable`` 1 runs the drive, 0 stops it (hoist: velocity 0 at once;
   top drive: ramp to 0). A rising edge of ``reset`` clears that drive's latched faults and, once
   the e-stop is released, its ESTOP state.
+* No valid PUMP_CMD for ``PUMP_TIMEOUT_S`` (0.5 s) of rig time after the first one: the pump
+  stops (no latch; the next PUMP_CMD with ``enable`` 1 starts it again).
 * No valid HOIST_CMD (TOPDRIVE_CMD) for ``COMMAND_TIMEOUT_S`` of rig time after the
   first one: the hoist holds (velocity 0) / the top drive ramps to 0, and fault bit
   ``comm_timeout`` latches, already in the status frames stamped 100 ms after the last command
@@ -83,6 +85,9 @@ class SimRigNode:
     STEP_S = 0.02
     #: Rig time without a valid command frame after which a drive stops and faults, s.
     COMMAND_TIMEOUT_S = 0.100
+    #: Rig time without a valid PUMP_CMD after which the pump stops, s (5 of its 100 ms DBC cycles;
+    #: no latch: the next valid PUMP_CMD with enable = 1 starts it again).
+    PUMP_TIMEOUT_S = 0.5
     #: Frames drained per step at most (bounds a step when the bus floods).
     MAX_RX_PER_STEP = 1000
     #: In :meth:`run`, a command watchdog also needs this much *wall* time of silence to trip:
@@ -125,6 +130,7 @@ class SimRigNode:
         self._last_cmd_t: dict[str, float | None] = {"HOIST_CMD": None, "TOPDRIVE_CMD": None}
         self._last_cmd_wall = {"HOIST_CMD": 0.0, "TOPDRIVE_CMD": 0.0}
         self._reset_bit = {"HOIST_CMD": False, "TOPDRIVE_CMD": False}
+        self._last_pump_t: float | None = None
         self._last_link_log_t = -float("inf")
 
     @property
@@ -189,6 +195,7 @@ class SimRigNode:
         sig = frame.signals
         rig = self.rig
         if name == "PUMP_CMD":
+            self._last_pump_t = t
             rig.set_flow(sig["flow_setpoint"])
             rig.enable_pump(sig["enable"] >= 0.5)
             return
@@ -219,6 +226,13 @@ class SimRigNode:
         return last is not None and t + self.STEP_S - last >= self.COMMAND_TIMEOUT_S - 1e-9
 
     def _watchdogs(self, t: float) -> None:
+        last_pump = self._last_pump_t
+        if last_pump is not None and t + self.STEP_S - last_pump >= self.PUMP_TIMEOUT_S - 1e-9:
+            logger.warning("PUMP_CMD: no valid frame for %.0f ms rig time: pump stops", (t - last_pump) * 1000)
+            self.rig.enable_pump(False)
+            self.counters.command_timeouts["PUMP_CMD"] += 1
+            self._last_pump_t = None
+            self._tracker.reset(self.codec.frame_id("PUMP_CMD"))
         for name, last in self._last_cmd_t.items():
             if not self._silence_expires(t, last):
                 continue

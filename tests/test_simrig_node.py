@@ -239,6 +239,24 @@ def test_pump_command_sets_flow(node_and_master) -> None:
     assert pump["state"] == 1 and pump["flow"] == pytest.approx(10.0, abs=0.3) and pump["pressure"] > 1.0
 
 
+def test_pump_stops_without_pump_cmd_for_its_timeout(node_and_master) -> None:
+    node, master = node_and_master
+    for i in range(100):  # PUMP_CMD at its DBC cycle (every 5th step), pump running
+        if i % 5 == 0:
+            master.send("PUMP_CMD", flow_setpoint=10.0, enable=1)
+        node.step()
+    assert node.rig.state.pump_state == 1
+    t_last = node.rig_time_s - 5 * SimRigNode.STEP_S  # the last PUMP_CMD was applied 5 steps ago
+    while node.rig.state.pump_state == 1 and node.rig_time_s < t_last + 2.0:
+        node.step()
+    assert node.rig.state.pump_state != 1, "the pump kept running without PUMP_CMD"
+    assert node.rig_time_s - t_last <= SimRigNode.PUMP_TIMEOUT_S + 2 * SimRigNode.STEP_S
+    assert node.counters.command_timeouts["PUMP_CMD"] == 1
+    master.send("PUMP_CMD", flow_setpoint=10.0, enable=1)  # no latch: the next command starts it again
+    node.step()
+    assert node.rig.state.pump_state == 1
+
+
 def test_run_paces_rig_time_to_wall_time_times_speed(can_channel: str) -> None:
     with can.Bus(interface="virtual", channel=can_channel) as bus:
         node = SimRigNode(bus, LabRig(rng=0), speed=10.0)

@@ -40,6 +40,9 @@ TX_QUEUE_BATCHES = 16
 _TX_QUEUE_PRIORITIES = ("real_time", "interactive_high", "interactive_low", "data_high", "data")
 #: Listen endpoint used when none is given and no config file is loaded.
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+#: Where a router listens without an endpoint or a config file: Zenoh's own default port, loopback
+#: only (Zenoh's built-in router default, tcp/[::]:7447, is every interface with no authentication).
+LOOPBACK_ROUTER = "tcp/127.0.0.1:7447"
 #: Environment variable naming the Zenoh config file when ``--zenoh-config`` is not given
 #: (zenohd and the zenoh examples use the same name).
 ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
@@ -165,6 +168,8 @@ def make_config(
         # an explicit endpoint or a deploy config, listen on loopback only (peers on this machine
         # can still reach each other directly, nothing outside can reach us).
         _insert(conf, "listen/endpoints", [LOOPBACK_ANY_PORT], "--listen")
+    elif not config_file and mode == "router":
+        _insert(conf, "listen/endpoints", [LOOPBACK_ROUTER], "--listen")
     if not config_file or not multicast_scouting:
         _insert(conf, "scouting/multicast/enabled", bool(multicast_scouting), "--multicast-scouting")
     if lease_ms is not None or not config_file:
