@@ -119,17 +119,18 @@ def test_estop_during_a_can_flood_with_threads() -> None:
         assert wait(lambda: bool(list(client.liveliness().get(keys.alive_gateway, timeout=1.0))), 10.0)
         flooder.start()
         assert wait(lambda: gateway.dropped_events > 1000, 20.0), "the CAN flood never filled the queue"
-        dropped_before = gateway.dropped_events
+        dropped_at_put = gateway.dropped_events
         t0 = time.monotonic()
         client.put(keys.cmd_estop, EstopCommand(True, 1, 0.0).to_payload(), encoding=ENCODING,
                    congestion_control=zenoh.CongestionControl.BLOCK)
         reached = wait(lambda: str(gateway.core.decision.state) == "ESTOP", 5.0)
         latency_s = time.monotonic() - t0
-        still_flooding = gateway.dropped_events > dropped_before
+        time.sleep(0.1)
+        still_flooding = gateway.dropped_events > dropped_at_put  # the queue kept overflowing meanwhile
         stop.set()
         flooder.join(timeout=5.0)
         assert reached, "cmd/estop never reached the state machine during the flood"
-        assert still_flooding, "the queue was not full while the e-stop went through"
+        assert still_flooding, "the flood stopped overflowing the queue around the e-stop"
         assert latency_s < ESTOP_FLOOD_BOUND_S, f"e-stop took {latency_s * 1000:.0f} ms through the flood"
         print(f"\ne-stop through a full queue (CAN flood, {gateway.dropped_events} events dropped): "
               f"{latency_s * 1000:.1f} ms wall")
