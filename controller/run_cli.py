@@ -57,6 +57,8 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="torque limit for the constraint handling, N.m (default: none / the preset's)")
     p.add_argument("--warm-start", action="store_true", default=None,
                    help="warm start: a WOB step test inside the limits, ES from the fitted optimum (thesis 5.2)")
+    p.add_argument("--formation-guard", action="store_true", default=None,
+                   help="formation-change guard: drop the window and re-excite when the drilling response steps")
     p.add_argument("--target-depth", type=float, default=None, metavar="M",
                    help="stop at this depth below the tag point, m")
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
@@ -78,7 +80,7 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
     cfg = load_config(args.config) if args.config else ControllerConfig()
     cfg = cfg.with_overrides(preset=args.preset, kind=SeekerKind(args.seeker) if args.seeker else None,
                              wob0_kg=args.wob0, rpm=args.rpm, torque_limit_nm=args.torque_limit,
-                             warm_start=args.warm_start)
+                             warm_start=args.warm_start, formation_guard=args.formation_guard)
     if args.rig_id is not None:
         cfg.rig_id = args.rig_id
         cfg.__post_init__()

@@ -84,6 +84,9 @@ class SeekerSettings:
     #: Warm start (controller.warmstart): a WOB step test inside the limits, then ES from the fitted
     #: optimum. Once a step test has finished, a resume after a halt continues from WOB0 without one.
     warm_start: bool = False
+    #: Formation-change guard (controller.formation_guard): on a step of the drilling response drop
+    #: the window, re-excite, and do not adapt on a gradient that mixes two formations.
+    formation_guard: bool = False
     #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
     overrides: dict[str, float] = field(default_factory=dict)
 
@@ -297,6 +300,10 @@ def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
     if torque is None and settings.resolved_kind is SeekerKind.WOB_RPM:
         torque = LAB_WOB_RPM_TORQUE_LIMIT_NM
     common: dict[str, Any] = {"limits": limits, "torque_limit_nm": math.inf if torque is None else torque}
+    if settings.formation_guard:
+        from controller.formation_guard import GuardConfig
+
+        common["formation_guard"] = GuardConfig()
     extra = dict(settings.overrides)
 
     if settings.resolved_kind is SeekerKind.WOB:

@@ -36,6 +36,7 @@ from typing import Any
 from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
 from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
+from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
 from controller.lsq import SlidingMoments
 from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
 from controller.sample import Sample, SeekerState, Setpoint
@@ -81,6 +82,8 @@ class WobRpmSeekerConfig:
     freeze_rpm_on_reactive: bool = False
     limits: AprioriLimits = field(default_factory=AprioriLimits)
     reference: bool = False
+    #: Formation-change guard (controller.formation_guard); None = off (the articles' behaviour).
+    formation_guard: GuardConfig | None = None
 
     def __post_init__(self) -> None:
         require_positive(
@@ -151,6 +154,10 @@ class WobRpmSeeker:
         self._g_wob = self._g_rpm = self._g_t = 0.0
         self._state = SeekerState()
         self._rejected = 0
+        self._guard = None if c.formation_guard is None else FormationGuard(c.formation_guard, c.window_samples)
+        self._fitted = False  # a least-squares fit of the current window exists (the guard's reference)
+        self._refill = 0  # samples still needed after the guard dropped the window
+        self.formation_changes = 0
 
     @property
     def state(self) -> SeekerState:
@@ -190,18 +197,23 @@ class WobRpmSeeker:
         self._tau_s += dt
         j = self.objective(sample)
         valid = math.isfinite(j)
+        row = (sample.wob, sample.rpm, sample.torque, j)
         if valid:
-            self._window.push((sample.wob, sample.rpm, sample.torque, j))
+            self._check_formation(row)
+            self._window.push(row)
+            self._refill = max(0, self._refill - 1)
         else:
             self._reject(sample, "step")
         t_avg = self._window.mean(_T)
         adapt_wob = adapt_rpm = 0.0
         adapting = False
-        if valid and self._steps > self._window.window:
+        suspect = self._guard is not None and self._guard.suspect
+        if valid and self._steps > self._window.window and self._refill == 0 and not suspect:
             fit_j = self._window.slopes(_J, (_WOB, _RPM))
             fit_t = self._window.slopes(_T, (_WOB,))
             if fit_j is not None:
                 self._g_wob, self._g_rpm = fit_j
+                self._fitted = True
                 adapting = True
                 if c.reference:
                     adapt_wob = sat(self._g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s
@@ -260,6 +272,19 @@ class WobRpmSeeker:
         return Setpoint(wob=wob_sp, rpm=rpm_sp, wob0=self.wob0, rpm0=self.rpm0)
 
     # --- internals -----------------------------------------------------------------------------
+    def _check_formation(self, row: tuple[float, float, float, float]) -> None:
+        """Formation-change guard: a step of the response drops the window and pauses adaptation."""
+        if self._guard is None or not self._fitted:
+            return
+        r = prediction_residual(self._window, _J, (_WOB, _RPM), (self._g_wob, self._g_rpm), row)
+        if self._guard.update(r, self._window.mean(_J)):
+            self.formation_changes += 1
+            logger.info("formation change detected at step %d (residual %.4g): window dropped, re-exciting",
+                        self._steps, r)
+            self._window = SlidingMoments(4, self.config.window_samples)
+            self._refill = self.config.window_samples
+            self._fitted = False
+
     def _check_dt(self, dt: float) -> None:
         self._dt_monitor.check(dt)
 

@@ -27,6 +27,7 @@ from typing import Any
 from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
 from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
+from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
 from controller.lsq import SlidingMoments
 from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
@@ -65,6 +66,8 @@ class WobSeekerConfig:
     #: Torque averaging for the reactive constraint, s (Article 1: T_avg over 5 s); 0 = raw torque.
     reactive_avg_s: float = 5.0
     limits: AprioriLimits = field(default_factory=AprioriLimits)
+    #: Formation-change guard (controller.formation_guard); None = off (the articles' behaviour).
+    formation_guard: GuardConfig | None = None
 
     def __post_init__(self) -> None:
         require_positive("WobSeeker", self, ("period_s", "dt_s"))
@@ -148,6 +151,10 @@ class WobSeeker:
         self._g_wob = self._g_t = 0.0
         self._rejected = 0
         self._state = SeekerState()
+        self._guard = None if c.formation_guard is None else FormationGuard(c.formation_guard, c.window_samples)
+        self._fitted = False  # a fit of the current window exists (the guard's reference)
+        self._refill = 0  # samples still needed after the guard dropped the window
+        self.formation_changes = 0
 
     @property
     def state(self) -> SeekerState:
@@ -176,16 +183,21 @@ class WobSeeker:
         self._steps += 1
         self._tau_s += dt
         j = self.objective(sample)
-        self._window.push((sample.wob, sample.torque, j))
+        row = (sample.wob, sample.torque, j)
+        self._check_formation(row)
+        self._window.push(row)
+        self._refill = max(0, self._refill - 1)
         t_filt = self._torque_avg.push(sample.torque)
         t_avg = self._window.mean(_T)
         delta = 0.0
         adapting = False
-        if self._steps > self._window.window:
+        suspect = self._guard is not None and self._guard.suspect
+        if self._steps > self._window.window and self._refill == 0 and not suspect:
             fit_j = self._window.slopes(_J, (_WOB,))
             fit_t = self._window.slopes(_T, (_WOB,))
             if fit_j is not None:
                 self._g_wob = fit_j[0]
+                self._fitted = True
                 adapting = True
                 delta = c.gain * self._g_wob * dt
             if fit_t is not None:
@@ -219,6 +231,19 @@ class WobSeeker:
             rejected_samples=self._rejected,
         )
         return Setpoint(wob=wob_sp, rpm=c.rpm, wob0=self.wob0, rpm0=c.rpm)
+
+    def _check_formation(self, row: tuple[float, float, float]) -> None:
+        """Formation-change guard: a step of the response drops the window and pauses adaptation."""
+        if self._guard is None or not self._fitted:
+            return
+        r = prediction_residual(self._window, _J, (_WOB,), (self._g_wob,), row)
+        if self._guard.update(r, self._window.mean(_J)):
+            self.formation_changes += 1
+            logger.info("formation change detected at step %d (residual %.4g): window dropped, re-exciting",
+                        self._steps, r)
+            self._window = SlidingMoments(3, self.config.window_samples)
+            self._refill = self.config.window_samples
+            self._fitted = False
 
     def _check_dt(self, dt: float) -> None:
         self._dt_monitor.check(dt)

@@ -65,6 +65,8 @@ class BenchOptions:
     can: str = "auto"  # auto | vcan | remote
     #: Controller warm start (a WOB step test, then ES from the fitted optimum).
     warm_start: bool = False
+    #: Controller formation-change guard.
+    formation_guard: bool = False
     extra_controller_args: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
@@ -160,6 +162,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         ctl += ["--torque-limit", str(opts.torque_limit_nm)]
     if opts.warm_start:
         ctl += ["--warm-start"]
+    if opts.formation_guard:
+        ctl += ["--formation-guard"]
     return {
         "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
                             "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
@@ -275,6 +279,8 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     add_fault_argument(p)
     p.add_argument("--warm-start", action="store_true",
                    help="controller warm start: WOB step test inside the limits, ES from the fitted optimum")
+    p.add_argument("--formation-guard", action="store_true",
+                   help="controller formation-change guard (try with --formation AB --wob0 28)")
     p.set_defaults(func=bench_command)
     return p
 
@@ -291,7 +297,7 @@ def bench_command(ns: argparse.Namespace) -> int:
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
-                        warm_start=ns.warm_start)
+                        warm_start=ns.warm_start, formation_guard=ns.formation_guard)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     stop = threading.Event()
 

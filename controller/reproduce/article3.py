@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.es import Sample, WobRpmSeeker
+from controller.formation_guard import GuardConfig
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.contract.errors import ConfigError
 from simrig.extended import (
@@ -71,6 +72,7 @@ class Article3Run:
     scenario: Scenario
     trace: Trace
     reference: bool = True
+    guard: bool = False
     formation: list[str] = field(default_factory=list)
     depth_m: list[float] = field(default_factory=list)
     predictive: list[bool] = field(default_factory=list)
@@ -85,9 +87,14 @@ def scenario(sim: int) -> Scenario:
         raise ConfigError(f"Article 3 has simulations 1..5, but got --sim {sim}") from e
 
 
-def make_seeker(sc: Scenario, reference: bool = True) -> WobRpmSeeker:
-    """The scenario's seeker (Table 3 tuning plus its constraint): the reference variant, or the thesis-text one."""
-    overrides: dict[str, float] = {}
+def make_seeker(sc: Scenario, reference: bool = True, guard: bool = False) -> WobRpmSeeker:
+    """The scenario's seeker (Table 3 tuning plus its constraint): the reference variant, or the thesis-text one.
+
+    ``guard`` adds the formation-change guard (not in the articles; Sim 5 shows what it changes).
+    """
+    overrides: dict[str, object] = {}
+    if guard:
+        overrides["formation_guard"] = GuardConfig()
     if sc.rop_limit_m_h is not None:
         overrides["rop_limit_m_h"] = sc.rop_limit_m_h
     elif reference:
@@ -97,7 +104,7 @@ def make_seeker(sc: Scenario, reference: bool = True) -> WobRpmSeeker:
     return WobRpmSeeker.article3(sc.wob0_kg, sc.rpm0, reference=reference, **overrides)
 
 
-def run(sim: int, duration_s: int | None = None, reference: bool = True) -> Article3Run:
+def run(sim: int, duration_s: int | None = None, reference: bool = True, guard: bool = False) -> Article3Run:
     """Run Simulation ``sim`` for its published duration (or ``duration_s`` steps of 1 s).
 
     ``reference=False`` drives the product default (the thesis text's variant: reactive integral
@@ -109,10 +116,10 @@ def run(sim: int, duration_s: int | None = None, reference: bool = True) -> Arti
     if n_steps < 1:
         raise ConfigError(f"Article 3 duration must be >= 1 s, but got {n_steps}")
     rig = ExtendedRig(ExtendedRigConfig(formation=FORMATION_A, switches=sc.switches, torque_step=sc.torque_step))
-    seeker = make_seeker(sc, reference)
+    seeker = make_seeker(sc, reference, guard)
     wob_sp, rpm_sp = sc.wob0_kg, sc.rpm0
     wob_0, rpm_0 = sc.wob0_kg, sc.rpm0
-    out = Article3Run(sc, Trace(COLUMNS), reference)
+    out = Article3Run(sc, Trace(COLUMNS), reference, guard)
     for i in range(1, n_steps + 1):
         s = rig.step(wob_sp, rpm_sp, dt_s=1.0)
         sample = Sample(wob=s.wob_kg, rpm=s.rpm, torque=s.torque_nm, rop=s.rop_m_h)
@@ -221,7 +228,8 @@ def _rise(tr: Trace, name: str, t0: float, span: float) -> float:
 
 def report(run_: Article3Run) -> str:
     """Thesis-vs-run text for the CLI."""
-    variant = "reference procedure" if run_.reference else "thesis-text variant"
+    variant = ("reference procedure" if run_.reference else "thesis-text variant") + (
+        " + formation guard" if run_.guard else "")
     return format_figures(f"Article 3, Simulation {run_.scenario.sim} ({len(run_.trace)} s, {variant})", figures(run_))
 
 
@@ -241,7 +249,7 @@ GRADIENT_AVG_S = 120
 def write(run_: Article3Run, out_dir: Path, plot: bool = True) -> list[Path]:
     """Write ``sim{N}.csv`` (and ``sim{N}.png``) into ``out_dir``; returns the paths written."""
     n = run_.scenario.sim
-    name = f"sim{n}" if run_.reference else f"sim{n}_text"
+    name = (f"sim{n}" if run_.reference else f"sim{n}_text") + ("_guard" if run_.guard else "")
     paths = [run_.trace.write_csv(out_dir / f"{name}.csv")]
     if plot:
         g = run_.trace.column("dMSEdRPM")

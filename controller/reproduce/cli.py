@@ -34,6 +34,8 @@ def add_reproduce_parser(subparsers: argparse._SubParsersAction) -> argparse.Arg
         action="store_true",
         help="article3: run the product default (thesis-text) seeker instead of the reference variant (simN_text.*)",
     )
+    p.add_argument("--formation-guard", action="store_true",
+                   help="article3: add the formation-change guard (not in the article; simN_guard.*)")
     p.set_defaults(func=run_reproduce)
     return p
 
@@ -48,7 +50,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         if args.sim is None:
             raise ConfigError("reproduce article3 needs --sim N (1..5)")
         duration = None if args.duration is None else int(args.duration)
-        result = article3.run(args.sim, duration, reference=not args.text_variant)
+        result = article3.run(args.sim, duration, reference=not args.text_variant, guard=args.formation_guard)
         paths = article3.write(result, args.out, plot=not args.no_plot)
         text = article3.report(result)
     elif args.article == "article2" and args.sim is not None:
