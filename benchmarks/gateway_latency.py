@@ -1,6 +1,6 @@
 """Gateway latency benchmark: ``python benchmarks/gateway_latency.py [--json] [--samples N]``.
 
-Runs :mod:`gateway.bench` (the same as ``python -m gateway bench``): command->CAN and
+Runs :mod:`rigbus_bench.gateway_bench` (the same as ``python -m gateway bench``): command->CAN and
 CAN->meas latency p50/p99 against raw Zenoh and python-can-remote baselines measured in the
 same run, and the highest lossless frame rate.
 """

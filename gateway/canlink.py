@@ -3,11 +3,11 @@
 :class:`CanLink` owns one python-can bus made by a factory (so any python-can interface works:
 ``socketcan``, ``remote``, ``virtual``...). Its reader thread only receives and hands messages to
 ``on_message``; sends come from the control thread. Every way the link can fail -- recv raising
-(python-can-remote ``WebsocketClosed``, ``OSError`` of a downed interface, ``CanError``), a send
-raising (``BrokenPipeError``) -- is translated into one link-down event, the bus is shut down and
-reopened with exponential backoff (bounded) until it works again. Optional raw recording of every
-received and sent frame with python-can's writers (``.blf``, ``.asc``, anything ``can.Logger``
-knows).
+(python-can-remote ``WebsocketClosed`` when that extra is installed, ``OSError`` of a downed
+interface, ``CanError``), a send raising (``BrokenPipeError``) -- is translated into one link-down
+event, the bus is shut down and reopened with exponential backoff (bounded) until it works again.
+Optional raw recording of every received and sent frame with python-can's writers (``.blf``,
+``.asc``, anything ``can.Logger`` knows).
 """
 
 from __future__ import annotations
@@ -19,15 +19,25 @@ from collections.abc import Callable
 from pathlib import Path
 
 import can
-from can_remote.websocket import WebsocketClosed
 
 from gateway.config import LinkConfig
 from gateway.contract.errors import LinkError
 
 logger = logging.getLogger(__name__)
 
+
+def _remote_failures() -> tuple[type[BaseException], ...]:
+    # python-can-remote (the [desk] extra) has its own "websocket closed"; a rig's gateway on
+    # kernel CAN runs without it.
+    try:
+        from can_remote.websocket import WebsocketClosed
+    except ImportError:
+        return ()
+    return (WebsocketClosed,)
+
+
 #: Exceptions of python-can and its interfaces that mean "the link is gone".
-BUS_FAILURES: tuple[type[BaseException], ...] = (can.CanError, OSError, WebsocketClosed, ValueError)
+BUS_FAILURES: tuple[type[BaseException], ...] = (can.CanError, OSError, ValueError, *_remote_failures())
 
 BusFactory = Callable[[], can.BusABC]
 

@@ -4,7 +4,7 @@
 ``-c/--channel``, ``-b/--bitrate``, ``--bus-kwargs``...) to Zenoh (``--listen``, ``--connect``,
 ``--mode``, ``--zenoh-config``, see :mod:`gateway.contract.cli_options`) with the limits, gains and
 timeouts of ``--config FILE.toml``. ``bench`` measures the gateway's added latency (see
-:mod:`gateway.bench`).
+:mod:`rigbus_bench.gateway_bench`).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from gateway.contract.cli_options import (
     positive_float,
 )
 from gateway.contract.errors import ConfigError, LinkError
+from gateway.contract.extras import MissingExtraError, extra_installed, missing_extra_message
 from gateway.contract.keys import validate_rig_id
 from gateway.latch import default_latch_path
 
@@ -67,7 +68,8 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
 
 
 def add_bench_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from gateway import bench
+    # The harness lives outside the product packages (rigbus_bench); it runs python-can-remote.
+    from rigbus_bench import gateway_bench as bench
 
     parser = subparsers.add_parser("bench", help="latency and throughput benchmark of the gateway",
                                    description=bench.__doc__)
@@ -177,7 +179,10 @@ class BusOpener:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from gateway import bench
+    from rigbus_bench import gateway_bench as bench
+
+    if not extra_installed("desk"):  # its fake rig is a python-can-remote server
+        raise MissingExtraError(missing_extra_message("python-can-remote", "desk"))
 
     figures = bench.run_bench(samples=args.samples, rate_seconds=args.rate_seconds, rounds=args.rounds)
     if args.json:

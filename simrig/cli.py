@@ -21,8 +21,8 @@ from can.cli import create_bus_from_namespace
 from gateway.contract.cli_main import CliParser, prepare_parser, run_main
 from gateway.contract.cli_options import add_can_arguments, bus_description, bus_open_error_text, positive_float
 from gateway.contract.errors import ConfigError
+from gateway.contract.extras import import_extra
 from simrig.bench import add_bench_parser
-from simrig.canserver import DEFAULT_HOST, parse_host_port, start_can_server
 from simrig.demo import drill_off, format_table
 from simrig.faults import FaultSchedule, add_fault_argument
 from simrig.formations import FORMATIONS, by_name
@@ -31,6 +31,9 @@ from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 
 logger = logging.getLogger(__name__)
+
+#: Default bind address of ``--serve-can`` (simrig.canserver.DEFAULT_HOST; that module needs [desk]).
+DEFAULT_CAN_HOST = "127.0.0.1"
 
 
 def _add_rig_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +54,8 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
     add_can_arguments(parser)
     parser.add_argument("--serve-can", metavar="HOST:PORT", default=None,
                         help="host a python-can-remote server on its own virtual bus (for machines without "
-                             f"kernel CAN); HOST defaults to {DEFAULT_HOST}, PORT 0 picks a free port. "
+                             f"kernel CAN; needs rigbus[desk]); HOST defaults to {DEFAULT_CAN_HOST}, PORT 0 picks "
+                             "a free port. "
                              "Prints the ws:// URL clients use with -i remote -c URL")
     parser.add_argument("--speed", type=positive_float, default=1.0,
                         help="rig time per wall time (default 1; larger runs faster, flat out if the "
@@ -112,10 +116,11 @@ def run_command(ns: argparse.Namespace) -> int:
     rig = make_rig(ns.formation, ns.founder, ns.seed)
     server = None
     if ns.serve_can is not None:
-        host, port = parse_host_port(ns.serve_can)
+        canserver = import_extra("simrig.canserver", "desk")
+        host, port = canserver.parse_host_port(ns.serve_can)
         if host not in ("127.0.0.1", "localhost", "::1"):
             logger.warning("serving CAN on %s: reachable from other machines", host)
-        server = start_can_server(host, port)
+        server = canserver.start_can_server(host, port)
         bus: can.BusABC = can.Bus(interface="virtual", channel=server.channel)
         print(f"simrig: python-can-remote server at {server.url} (virtual channel {server.channel})", flush=True)
     else:

@@ -48,8 +48,8 @@ try:  # python-can-remote raises its own exceptions when the websocket dies
     from can_remote.websocket import WebsocketClosed
 
     _REMOTE_ERRORS: tuple[type[BaseException], ...] = (RemoteError, WebsocketClosed)
-except ImportError:  # pragma: no cover - python-can-remote is a dependency
-    _REMOTE_ERRORS = ()
+except ImportError:
+    _REMOTE_ERRORS = ()  # python-can-remote is the [desk] extra
 
 logger = logging.getLogger(__name__)
 

@@ -77,8 +77,9 @@ class Track:
 
 def plot_tracks(trace: Trace, tracks: Iterable[Track], path: Path, title: str) -> Path:
     """Stacked time tracks like the thesis figures (Agg backend, PNG); returns ``path``."""
-    import matplotlib
+    from gateway.contract.extras import import_extra
 
+    matplotlib = import_extra("matplotlib", "plot")  # the [plot] extra; --no-plot runs without it
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -29,6 +29,7 @@ import zenoh
 from can.cli import add_bus_arguments
 
 from gateway.contract.errors import ConfigError
+from gateway.contract.extras import extra_installed, missing_extra_message
 
 #: Link lease used by rigbus unless a config file says otherwise, ms. Short, so a hung peer
 #: (SIGSTOP) is noticed in about a second instead of the default 10 s.
@@ -47,6 +48,8 @@ LOOPBACK_ROUTER = "tcp/127.0.0.1:7447"
 #: (zenohd and the zenoh examples use the same name).
 ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
 ZENOH_MODES = ("peer", "client", "router")
+#: python-can interface name of python-can-remote (the [desk] extra).
+REMOTE_INTERFACE = "remote"
 
 #: ``<protocol>/<address>[?<metadata>][#<config>]`` (Zenoh's endpoint syntax).
 _ENDPOINT = re.compile(r"(?P<proto>[a-z][a-z0-9-]*)/(?P<address>[^?#]+)(\?[^#]*)?(#.*)?")
@@ -80,6 +83,11 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
 def add_can_arguments(parser: argparse.ArgumentParser) -> None:
     """python-can's own bus options (``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``, ``--bus-kwargs``...)."""
     add_bus_arguments(parser, group_title="CAN bus (python-can)")
+    interface = parser._option_string_actions["--interface"]
+    if interface.choices is not None and REMOTE_INTERFACE not in interface.choices:
+        # python-can lists only installed interfaces; without the [desk] extra, "-i remote" should
+        # say which extra to install rather than list the other interfaces.
+        interface.choices = sorted([*interface.choices, REMOTE_INTERFACE])
 
 
 def positive_float(text: str) -> float:
@@ -226,6 +234,8 @@ def bus_open_cause(error: BaseException) -> BaseException:
 def bus_open_error_text(error: BaseException, description: str) -> str:
     """``cannot open CAN bus <description>: <reason>`` for a failed ``create_bus_from_namespace``."""
     cause = bus_open_cause(error)
+    if description.startswith(f"{REMOTE_INTERFACE}:") and not extra_installed("desk"):
+        return f"cannot open CAN bus {description}: {missing_extra_message('python-can-remote', 'desk')}"
     return f"cannot open CAN bus {description}: {type(cause).__name__}: {cause}"
 
 

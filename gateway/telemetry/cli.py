@@ -24,6 +24,7 @@ from gateway.contract.cli_options import (
     resolve_config_file,
 )
 from gateway.contract.errors import ConfigError, LinkError
+from gateway.contract.extras import import_extra
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
 
 logger = logging.getLogger(__name__)
@@ -101,9 +102,8 @@ def cmd_export(ns: argparse.Namespace) -> int:
 
 
 def cmd_plot(ns: argparse.Namespace) -> int:
-    from gateway.telemetry.plot import plot_recording
-
-    points = plot_recording(ns.input, ns.png)
+    plot = import_extra("gateway.telemetry.plot", "plot")
+    points = plot.plot_recording(ns.input, ns.png)
     print(f"{points} measurement points plotted to {ns.png}")
     return 0
 

@@ -3,7 +3,7 @@
 All in one run, on loopback: a python-can-remote server process (virtual bus), a
 ``python -m gateway run`` process, this process playing the rig (RIG_CLOCK and status frames)
 and the controller (Zenoh commands), and for each latency a receiving process
-(:mod:`gateway.bench_sink`) that stamps arrivals on the shared monotonic clock, so no path is
+(:mod:`rigbus_bench.gateway_sink`) that stamps arrivals on the shared monotonic clock, so no path is
 measured inside a busy process. Measured:
 
 * ``baseline_zenoh``: put -> subscriber callback, this process -> a helper process (no gateway)
@@ -28,7 +28,11 @@ from typing import Any
 import can
 import zenoh
 
-from gateway.bench_actors import (
+from gateway.contract.cli_options import make_config
+from gateway.contract.codec import RigCodec
+from gateway.contract.keys import RigKeys
+from gateway.contract.payloads import Measurement
+from rigbus_bench.gateway_actors import (
     STEP_FRAMES,
     BenchRig,
     Commander,
@@ -41,11 +45,7 @@ from gateway.bench_actors import (
     wait_port,
     zenoh_ready,
 )
-from gateway.bench_sink import STAMP_ID
-from gateway.contract.cli_options import make_config
-from gateway.contract.codec import RigCodec
-from gateway.contract.keys import RigKeys
-from gateway.contract.payloads import Measurement
+from rigbus_bench.gateway_sink import STAMP_ID
 
 #: Samples dropped at the start of every latency measurement (discovery, first-use costs).
 WARMUP = 20

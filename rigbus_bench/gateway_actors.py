@@ -1,6 +1,6 @@
 """Actors of the gateway benchmark: the fake rig, the controller, the sink processes, process helpers.
 
-Used by :mod:`gateway.bench`; nothing here measures by itself.
+Used by :mod:`rigbus_bench.gateway_bench`; nothing here measures by itself.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ import can
 import numpy as np
 import zenoh
 
-from gateway.bench_sink import READY_ID, STOP_ID
 from gateway.contract.codec import RigCodec, TxCounter
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, HoistCommand, HoistMode, Measurement
+from rigbus_bench.gateway_sink import READY_ID, STOP_ID
 
 #: Frames of one simulated rig step, the last one triggers the gateway's cycle.
 STEP_FRAMES = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
@@ -145,10 +145,10 @@ class Commander:
 
 
 class Sink:
-    """A :mod:`gateway.bench_sink` process; ``with`` waits until it is ready, :meth:`result` collects."""
+    """A :mod:`rigbus_bench.gateway_sink` process; ``with`` waits until it is ready, :meth:`result` collects."""
 
     def __init__(self, kind: str, where: str, expected: int, ready: Callable[[float], bool]) -> None:
-        code = f"from gateway.bench_sink import main; main({kind!r}, {where!r}, {expected})"
+        code = f"from rigbus_bench.gateway_sink import main; main({kind!r}, {where!r}, {expected})"
         self.proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL)
         self.kind = kind

@@ -1,6 +1,6 @@
 """Receiving side of the gateway benchmark, run as its own process: stamps arrivals, reports JSON.
 
-``python -c "from gateway.bench_sink import main; main(KIND, WHERE, EXPECTED)"``. Kinds:
+``python -c "from rigbus_bench.gateway_sink import main; main(KIND, WHERE, EXPECTED)"``. Kinds:
 
 * ``zenoh-stamp`` / ``can-stamp`` (baselines): the sender puts its ``time.perf_counter()`` in the
   payload; the sink reports the one-way latencies. ``perf_counter`` is CLOCK_MONOTONIC on Linux,
