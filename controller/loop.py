@@ -18,6 +18,13 @@ Gateway supervision: once started, the program tares only once ``alive/gateway``
 reports a safe stop / e-stop / fault, its state goes stale, or measurements stop, the program
 halts (no more commands) with the reason; it resumes by re-taring and re-tagging once the
 gateway is healthy again, at most ``MAX_RESUMES`` times.
+
+Lock-step (only when ``meas.lockstep`` is true, i.e. a simulated rig asked for it): every
+measurement is answered on its own, in rig time only - program step, gateway health from
+``meas.state`` (not the wall-timed ``state/gateway``), a tare query waited for, the commands,
+``state/controller`` every ``1/state_hz`` of *rig* time - and then ``lockstep/controller``
+``{t, seq, cmd_seq}`` says the answer is complete, so the gateway lets the rig take its next
+step (``docs/gateway.md`` "Lock-step"). The same inputs then give the same run.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from gateway.contract.payloads import (
     HoistCommand,
     Measurement,
     ProgramAction,
+    StepReply,
     TopdriveCommand,
     pack,
     telemetry,
@@ -72,6 +80,7 @@ class LoopStats:
     states_sent: int = 0
     tare_queries: int = 0
     resumes: int = 0
+    step_replies: int = 0  # lock-step answers sent
 
 
 class ControllerLoop:
@@ -94,7 +103,8 @@ class ControllerLoop:
                  state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
                  exit_when_done: bool = False, max_resumes: int | None = None,
                  static_state: dict[str, Any] | None = None, program_gate: ProgramGate | None = None,
-                 on_status: Callable[[ProgramStatus], None] | None = None) -> None:
+                 on_status: Callable[[ProgramStatus], None] | None = None,
+                 rig_duration_s: float | None = None) -> None:
         self.session = session
         self.keys = keys
         self.program = program
@@ -118,6 +128,14 @@ class ControllerLoop:
         self._cmd_seq = 0
         self._state_seq = 0
         self._was_unhealthy = True
+        self._rig_duration_s = rig_duration_s  # finish this long (rig s) after the first meas
+        self._first_meas_t: float | None = None
+        self._rig_stop_sent = False
+        self.lockstep = False  # the last meas asked for lock-step answers
+        self._last_state_t = -float("inf")
+        self._last_state_phase: Phase | None = None
+        self._reply_seq = 0
+        self._pubs: dict[str, zenoh.Publisher] = {}
 
     # --- callbacks (Zenoh threads): enqueue only ------------------------------------------------
     def on_meas(self, sample: zenoh.Sample) -> None:
@@ -148,13 +166,18 @@ class ControllerLoop:
         td_pub = s.declare_publisher(k.cmd_topdrive, encoding=ENCODING,
                                      congestion_control=zenoh.CongestionControl.BLOCK)
         state_pub = s.declare_publisher(k.state_controller, encoding=ENCODING)
-        token = s.liveliness().declare_token(k.alive_controller)
+        reply_pub = s.declare_publisher(k.lockstep_controller, encoding=ENCODING,
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        self._pubs = {"hoist": hoist_pub, "topdrive": td_pub, "state": state_pub, "reply": reply_pub}
         subs = [
             s.declare_subscriber(k.meas, self.on_meas),
             s.declare_subscriber(k.state_gateway, self.on_gateway_state),
             s.declare_subscriber(k.cmd_program, self.on_program),
             s.liveliness().declare_subscriber(k.alive_gateway, self.on_gateway_liveliness, history=True),
         ]
+        # The token after the subscribers: a lock-step gateway starts rig time once it sees the
+        # token, and the first meas must then reach us.
+        token = s.liveliness().declare_token(k.alive_controller)
         start = time.monotonic()
         next_state = start
         stop_deadline: float | None = None
@@ -178,7 +201,7 @@ class ControllerLoop:
                 if cmd is not None and cmd.active and self.program.phase not in SILENT_PHASES:
                     self._send(cmd, hoist_pub, td_pub)
                 now = time.monotonic()
-                if now >= next_state:
+                if now >= next_state and not self.lockstep:  # lock-step: state goes out in rig time
                     self._publish_state(state_pub)
                     next_state = now + self._state_period_s
         finally:
@@ -186,7 +209,7 @@ class ControllerLoop:
             for sub in subs:
                 sub.undeclare()
             token.undeclare()
-            for pub in (hoist_pub, td_pub, state_pub):
+            for pub in (hoist_pub, td_pub, state_pub, reply_pub):
                 pub.undeclare()
             logger.info("controller loop ended in %s (%s): %s", self.program.phase.name,
                         self.program.status.reason, self.stats)
@@ -204,6 +227,8 @@ class ControllerLoop:
             kind, data = event
             if kind is EventKind.MEAS:
                 cmd = self._handle_meas(data, now) or cmd
+                if self.lockstep:
+                    cmd = None  # answered already, on its own
             elif kind is EventKind.GATEWAY_STATE:
                 self._handle_gateway_state(data, now)
             elif kind is EventKind.GATEWAY_ALIVE:
@@ -230,17 +255,78 @@ class ControllerLoop:
             self.stats.bad_payloads += 1
             logger.warning("dropped bad meas payload (%d so far): %s", self.stats.bad_payloads, e)
             return None
+        if meas.lockstep != self.lockstep:
+            logger.warning("lock-step %s by the rig at t=%.3f", "on" if meas.lockstep else "off", meas.t)
+            self.lockstep = meas.lockstep
         prev = self._last_meas
         if prev is not None and meas.t <= prev.t:
             logger.debug("meas t=%.3f not after %.3f: ignored", meas.t, prev.t)
+            if meas.lockstep:
+                self._reply(meas.t, 0)
             return None
         dt_s = 0.0 if prev is None else min(meas.t - prev.t, self.MAX_DT_S)
         self._last_meas, self._last_meas_wall = meas, now
         self.stats.meas += 1
+        if self._first_meas_t is None:
+            self._first_meas_t = meas.t
+        if self._rig_duration_s is not None and not self._rig_stop_sent \
+                and meas.t - self._first_meas_t >= self._rig_duration_s:
+            self._rig_stop_sent = True
+            logger.info("rig-time bound %.1f s reached at t=%.2f s: finishing", self._rig_duration_s, meas.t)
+            self.program.request_stop()
         cmd = self.program.step(meas, dt_s)
+        if meas.lockstep:
+            self._answer_lockstep(meas, cmd)
+            return None
         if cmd.tare:
             self._query_tare()
         return cmd
+
+    # --- lock-step ------------------------------------------------------------------------------
+    def _answer_lockstep(self, meas: Measurement, cmd: Commands) -> None:
+        """Answer one lock-step meas completely, in rig time only, then say so (lockstep/controller)."""
+        if cmd.tare:
+            self._query_tare_now()
+        self._supervise_lockstep(meas)
+        cmd_seq = 0
+        if cmd.active and self.program.phase not in SILENT_PHASES:
+            self._send(cmd, self._pubs["hoist"], self._pubs["topdrive"])
+            cmd_seq = self._cmd_seq
+        phase = self.program.phase
+        if meas.t - self._last_state_t >= self._state_period_s - 1e-9 or phase is not self._last_state_phase:
+            # every 1/state_hz of rig time, and at once on a phase change (DONE ends a lock-step run.csv)
+            self._last_state_t, self._last_state_phase = meas.t, phase
+            self._publish_state(self._pubs["state"])
+        self._reply(meas.t, cmd_seq)
+
+    def _reply(self, t: float, cmd_seq: int) -> None:
+        self._reply_seq += 1
+        self._pubs["reply"].put(StepReply(t, self._reply_seq, cmd_seq).to_payload())
+        self.stats.step_replies += 1
+
+    def _supervise_lockstep(self, meas: Measurement) -> None:
+        """Gateway health from the meas itself: the same rig step gives the same decision every run."""
+        healthy, reason = gateway_health({"state": meas.state, "estop": meas.estop})
+        self._gw_alive = True  # it just published this meas
+        if healthy != self._gw_healthy:
+            logger.info("gateway %s %s (meas t=%.2f)", "healthy" if healthy else "not healthy:", reason, meas.t)
+        self._gw_healthy, self._gw_reason = healthy, reason
+        self._gw_state_wall = time.monotonic()
+        if not healthy:
+            self._lost(reason)
+        self._supervise(self._gw_state_wall)
+
+    def _query_tare_now(self) -> None:
+        """Lock-step tare: wait for the reply (the gateway answers it while the rig waits for us)."""
+        self.stats.tare_queries += 1
+        logger.info("querying %s (lock-step: waiting for the reply)", self.keys.tare)
+        for reply in self.session.get(self.keys.tare, timeout=self._tare_timeout_s):
+            if reply.ok is not None:
+                self._handle_tare_reply(True, reply.ok.payload.to_bytes())
+            else:
+                self._handle_tare_reply(False, reply.err.payload.to_bytes())
+            return
+        self.program.on_tare_result(False, "no tare reply")
 
     def _handle_gateway_state(self, data: bytes, now: float) -> None:
         try:
@@ -249,6 +335,8 @@ class ControllerLoop:
             self.stats.bad_payloads += 1
             logger.warning("dropped bad state/gateway payload: %s", e)
             return
+        if self.lockstep:
+            return  # lock-step: health comes from meas.state, in rig time
         self._gw_state_wall = now
         healthy, reason = gateway_health(state)
         if healthy != self._gw_healthy:

@@ -63,6 +63,9 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="stop at this depth below the tag point, m")
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
                    help="leave after this many seconds of wall-clock time (the program is asked to finish)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="RIG_S",
+                   help="finish the program (pull off, stop rotation) this many seconds of rig time after the "
+                        "first measurement (the bench's bound: the same rig time every lock-step run)")
     p.add_argument("--exit-when-done", action="store_true",
                    help="leave once the program is DONE (or halted with every resume used)")
     p.add_argument("--max-resumes", type=int, default=None, metavar="N",
@@ -124,7 +127,7 @@ def run_command(args: argparse.Namespace) -> int:
         loop = ControllerLoop(session, RigKeys(cfg.rig_id), program, state_hz=cfg.loop.state_hz,
                               meas_timeout_s=cfg.loop.meas_timeout_s, tare_timeout_s=cfg.loop.tare_timeout_s,
                               exit_when_done=cfg.loop.exit_when_done, max_resumes=cfg.loop.max_resumes,
-                              static_state=static_state(cfg), program_gate=gate)
+                              static_state=static_state(cfg), program_gate=gate, rig_duration_s=args.duration)
         restore = _install_stop_handlers(loop.stop_event)
         try:
             status = loop.run(duration_s=args.wall_duration)

@@ -30,13 +30,14 @@ from gateway.config import GatewayConfig
 from gateway.contract.codec import RigCodec, TxCounter
 from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.contract.keys import RigKeys
-from gateway.contract.payloads import ENCODING, pack
+from gateway.contract.payloads import ENCODING, StepReply, pack
 from gateway.contract.rxcounter import ResyncingCounterTracker
 from gateway.contract.states import GatewayState
 from gateway.control import ControlCore, CycleResult, DriveCommands
 from gateway.estop_path import EstopPath
 from gateway.health import Health
 from gateway.latch import EstopLatchFile
+from gateway.lockstep import TIME_RESOLUTION_S, LockstepGate
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
 
@@ -46,7 +47,7 @@ FRAME_LOG_LEVEL = 9
 #: ``meas`` samples per rig second: one per RIG_CLOCK cycle (rig.dbc GenMsgCycleTime 20 ms).
 MEAS_RATE_HZ = 50.0
 #: Frames the gateway itself transmits; seen on the bus they come from another node and are ignored.
-OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD"})
+OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD", "STEP_ACK"})
 
 
 class Event(Enum):
@@ -55,6 +56,8 @@ class Event(Enum):
     LINK = "link"
     TARE = "tare"
     WAKE = "wake"  # an e-stop is waiting in its own path (gateway/estop_path.py)
+    STEP_REPLY = "step_reply"  # lockstep/controller
+    CONTROLLER = "controller"  # alive/controller appeared (True) / went (False)
 
 
 class Gateway:
@@ -101,6 +104,11 @@ class Gateway:
         self.dropped_events = 0
         self._published_state: GatewayState | None = None
         self.exception: BaseException | None = None
+        # Lock-step (only if the rig asks for it): frames held for the controller's reply, and the
+        # seq of the last cmd/hoist and cmd/topdrive handled (a reply names the seq it answered with).
+        self.lockstep = LockstepGate(cfg.lockstep)
+        self._held: list[can.Message] = []
+        self._handled_seq = {CommandKind.HOIST: 0, CommandKind.TOPDRIVE: 0}
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self, threads: bool = True) -> None:
@@ -120,6 +128,11 @@ class Gateway:
         self._config_reply = pack(self.config_snapshot())
         self._declared.append(s.declare_queryable(k.config_gateway, self._on_config_query))
         self._declared.append(s.declare_queryable(k.tare, self._on_tare_query))
+        self._declared.append(s.declare_subscriber(
+            k.lockstep_controller, lambda sample: self._put(Event.STEP_REPLY, sample.payload.to_bytes())))
+        self._declared.append(s.liveliness().declare_subscriber(
+            k.alive_controller, lambda sample: self._put(Event.CONTROLLER, sample.kind == zenoh.SampleKind.PUT),
+            history=True))
         self._token = s.liveliness().declare_token(k.alive_gateway)
         if not threads:
             self.link.open_now()
@@ -245,6 +258,13 @@ class Gateway:
             self._handle_link(a, b)
         elif event is Event.TARE:
             self._handle_tare(a)
+        elif event is Event.STEP_REPLY:
+            self._handle_step_reply(a)
+        elif event is Event.CONTROLLER and self.lockstep.on_controller(a, time.monotonic()):
+            logger.warning("lock-step: controller gone while the rig waited for it: rig time runs on")
+            self._release_held()
+        if self.lockstep.holding:
+            self._lockstep_poll(time.monotonic())
 
     def poll(self, max_frames: int = 10000) -> int:
         """Manual mode: handle every queued event and every frame waiting on the bus; no waiting."""
@@ -287,19 +307,26 @@ class Gateway:
         state_period = 1.0 / self.cfg.publish.state_hz
         next_state = time.monotonic()
         while not self._stop.is_set():
-            timeout = max(0.0, min(next_state, self.clock.next_due_mono_s() or next_state) - time.monotonic())
+            due = min(next_state, self.clock.next_due_mono_s() or next_state,
+                      self.lockstep.deadline_mono_s() or next_state)
+            timeout = max(0.0, due - time.monotonic())
             try:
                 event, a, b = self._events.get(timeout=min(timeout, 0.05))
                 self._dispatch(event, a, b)
             except queue.Empty:
                 self._take_estops()
             now = time.monotonic()
+            if self.lockstep.holding:
+                self._lockstep_poll(now)
             self._fallback_clock(now)
             if now >= next_state:
                 self.publish_state()
                 next_state = max(next_state + state_period, now)
 
     def _handle_frame(self, msg: can.Message) -> None:
+        if self.lockstep.holding:  # lock-step: the rig's next step waits for the controller's reply
+            self._held.append(msg)
+            return
         self.health.frames_rx += 1
         if msg.is_error_frame:
             self.health.error_frames += 1
@@ -314,16 +341,27 @@ class Gateway:
         if frame.name in OWN_FRAMES:
             return
         if frame.name == "RIG_CLOCK":
+            lockstep = frame.signals.get("lockstep", 0) >= 0.5
+            self.lockstep.on_clock(lockstep, time.monotonic())
+            if lockstep and frame.signals["time"] < TIME_RESOLUTION_S / 2:
+                self._lockstep_hello(frame.signals["time"])
+                return  # a start-up clock frame is no rig step: the core never sees it
             self.clock.on_clock_frame(time.monotonic())
         else:
             bus_t = self.clock.bus_time(msg.timestamp)
             if bus_t is not None:
                 self.core.advance_time(max(self.core.rig_time_s or 0.0, bus_t))
         for result in self.core.ingest(frame):
-            self._publish_cycle(result)
+            self._publish_cycle(result, rig_step=True)
 
     def _fallback_clock(self, now_mono: float) -> None:
-        """Keep rig time and cycles going without RIG_CLOCK frames (real rig, or the clock died)."""
+        """Keep rig time and cycles going without RIG_CLOCK frames (real rig, or the clock died).
+
+        A lock-step rig's clock stands still whenever a participant is slow: the fallback waits for
+        ``lockstep.clock_timeout_s`` of silence after its last step (``LockstepGate.clock_expected``).
+        """
+        if not self.lockstep.clock_expected(now_mono):
+            return
         step_s = self.clock.timer_step(now_mono, self.core.speed)
         if step_s is None or self.core.rig_time_s is None:
             return
@@ -333,7 +371,7 @@ class Gateway:
     def _run_cycle(self) -> None:
         self._publish_cycle(self.core.cycle())
 
-    def _publish_cycle(self, result: CycleResult) -> None:
+    def _publish_cycle(self, result: CycleResult, rig_step: bool = False) -> None:
         commands, meas = result
         # On a transition state/gateway goes first: a client that sees meas.state change can
         # already have the reasons. Then meas: its put costs ~30 us, while the drive frames cost
@@ -343,29 +381,76 @@ class Gateway:
         if meas is not None:
             self._pub_meas.put(meas.to_payload())
         self._send(commands)
+        gate = self.lockstep
+        # after the step's drive commands: the rig may take its next step
+        if rig_step and gate.active and gate.started and meas is not None \
+                and self._send_frame("STEP_ACK", {"time": meas.t}):
+            gate.acked(meas.t, time.monotonic())
 
     def _send(self, commands: DriveCommands) -> None:
         for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive),
                               ("PUMP_CMD", commands.pump)):
-            if signals is None or not self.link.up:
-                continue
-            try:
-                msg = self.codec.encode_message(name, signals, self.tx.next(name))
-                self.link.send(msg)
-                self.health.frames_tx += 1
-            except LinkError as e:
-                self.health.bus_errors["send"] += 1
-                logger.error("%s not sent: %s", name, e)
-                self._handle_link(False, str(e))
-                return
-            except RigbusError as e:  # an encode error is our bug: never send a wrong frame
-                self.health.bus_errors["encode"] += 1
-                logger.error("%s not encoded (%s): %s", name, signals, e)
+            if signals is not None and self._send_frame(name, signals) is None:
+                return  # the link failed: the rest would fail too
+
+    def _send_frame(self, name: str, signals: dict[str, Any]) -> bool | None:
+        """Encode and send one frame: True if sent, False if not (link down, encode error), None if the send failed."""
+        if not self.link.up:
+            return False
+        try:
+            msg = self.codec.encode_message(name, signals, self.tx.next(name))
+            self.link.send(msg)
+            self.health.frames_tx += 1
+            return True
+        except LinkError as e:
+            self.health.bus_errors["send"] += 1
+            logger.error("%s not sent: %s", name, e)
+            self._handle_link(False, str(e))
+            return None
+        except RigbusError as e:  # an encode error is our bug: never send a wrong frame
+            self.health.bus_errors["encode"] += 1
+            logger.error("%s not encoded (%s): %s", name, signals, e)
+        return False
+
+    # --- lock-step (gateway/lockstep.py) -------------------------------------------------------
+    def _lockstep_hello(self, t_s: float) -> None:
+        """A lock-step rig's start-up clock frame: acknowledge it once a controller is there."""
+        if self.lockstep.should_start(time.monotonic()):
+            logger.warning("lock-step rig: starting rig time (controller %s)",
+                           "present" if self.lockstep.controller_present else "absent: start timeout")
+            self._send_frame("STEP_ACK", {"time": t_s})
+
+    def _handle_step_reply(self, data: bytes) -> None:
+        try:
+            reply = StepReply.from_payload(data)
+        except RigbusError as e:
+            self.health.commands_rejected["malformed"] += 1
+            logger.warning("bad lockstep/controller payload: %s", e)
+            return
+        self.lockstep.on_reply(reply.t, reply.cmd_seq, time.monotonic())
+
+    def _lockstep_poll(self, now_mono: float) -> None:
+        timeouts = self.lockstep.stats.reply_timeouts
+        if self.lockstep.ready(min(self._handled_seq.values()), now_mono):
+            if self.lockstep.stats.reply_timeouts != timeouts:
+                logger.warning("lock-step: no controller reply in %.1f s wall: rig time runs on",
+                               self.cfg.lockstep.reply_timeout_s)
+            self._release_held()
+
+    def _release_held(self) -> None:
+        """Let the held frames through, in order (a cycle among them may start the next hold)."""
+        held, self._held = self._held, []
+        for msg in held:
+            self._handle_frame(msg)
 
     def _handle_command(self, kind: CommandKind, data: bytes) -> None:
         verdict = self.core.on_command(kind, data)
+        if kind in self._handled_seq and verdict.command is not None:
+            self._handled_seq[kind] = verdict.command.seq
         if not verdict.accepted:
             return
+        if self.lockstep.holding and kind in self._handled_seq:
+            return  # lock-step: the rig stands still; the next cycle's frames carry the command
         commands = self.core.drive_commands(0.0)
         if kind is CommandKind.HOIST:
             commands = DriveCommands(commands.hoist, None)

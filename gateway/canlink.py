@@ -13,6 +13,7 @@ Optional raw recording of every received and sent frame with python-can's writer
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -40,6 +41,14 @@ def _remote_failures() -> tuple[type[BaseException], ...]:
 BUS_FAILURES: tuple[type[BaseException], ...] = (can.CanError, OSError, ValueError, *_remote_failures())
 
 BusFactory = Callable[[], can.BusABC]
+
+
+def no_delay(bus: can.BusABC) -> None:
+    """TCP_NODELAY on a bus carried over TCP (python-can-remote): without it Nagle's algorithm holds
+    each small frame back until the previous one is acknowledged (tens of ms on loopback)."""
+    sock = getattr(bus, "socket", None)
+    if isinstance(sock, socket.socket) and sock.family in (socket.AF_INET, socket.AF_INET6):
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
 
 class CanLink:
@@ -102,6 +111,7 @@ class CanLink:
             self.open_failures += 1
             logger.warning("cannot open CAN bus (retry in %.2f s): %s: %s", self.backoff_s, type(e).__name__, e)
             return False
+        no_delay(bus)
         with self._lock:
             self._bus = bus
         self.channel_info = str(getattr(bus, "channel_info", ""))

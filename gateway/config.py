@@ -2,7 +2,7 @@
 
 Every value is a plain ``@dataclass`` field with its unit in the name. :func:`load_config`
 reads a TOML file whose tables mirror the dataclasses (``[limits]``, ``[autodriller]``,
-``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``); unknown tables or keys, wrong types
+``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``, ``[lockstep]``); unknown tables or keys, wrong types
 and impossible values raise :class:`~gateway.contract.errors.ConfigError` so a typo never silently falls
 back to a default. ``deploy/rig/gateway.toml`` documents every key.
 """
@@ -17,6 +17,7 @@ from typing import Any
 
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.lockstep import LockstepConfig
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,7 @@ class GatewayConfig:
     loadcell: LoadcellConfig = field(default_factory=LoadcellConfig)
     pump: PumpConfig = field(default_factory=PumpConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
+    lockstep: LockstepConfig = field(default_factory=LockstepConfig)  # only if the rig asks (RIG_CLOCK)
 
     def __post_init__(self) -> None:
         validate_rig_id(self.rig_id)
@@ -159,6 +161,7 @@ _SECTIONS: dict[str, type] = {
     "loadcell": LoadcellConfig,
     "pump": PumpConfig,
     "publish": PublishConfig,
+    "lockstep": LockstepConfig,
 }
 #: Fields that may be zero or negative (all others must be finite and > 0).
 _SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg", "flow_lpm", "meas_history_s"}

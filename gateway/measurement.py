@@ -30,6 +30,7 @@ def build_measurement(core: ControlCore, now_s: float) -> Measurement:
         upper_limit=bool(io.get("upper_limit", 0)), lower_limit=bool(io.get("lower_limit", 0)),
         target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & TopdriveFault.STALL),
         hoist_fault=int(hoist.get("fault", 0)), topdrive_fault=int(td.get("fault", 0)), speed=core.speed,
+        lockstep=bool(s.get("RIG_CLOCK", {}).get("lockstep", 0)),
         extra={"hoist_cmd_m_s": core.velocity_out_m_s, "rpm_cmd": core.rpm_out,
                "torque_filt_nm": core.torque_filter.value or 0.0, "pressure_bar": pump.get("pressure", 0.0)},
     )

@@ -73,4 +73,5 @@ def state_report(gw: Gateway, seq: int) -> dict[str, Any]:
         tare_kg=core.tare_kg,
         speed=core.speed,
         autodriller=asdict(core.autodriller.components),
+        extra={"lockstep": gw.lockstep.snapshot()},  # docs/gateway.md "Lock-step"
     ).to_map()

@@ -10,6 +10,12 @@
    waits in WAIT_START until ``controller program start`` - run by the bench as an operator would
    run it - publishes ``cmd/program`` start.
 
+By default the rig runs **lock-step** (``--lockstep``, ``simrig run --lockstep``): rig time
+advances only when gateway and controller have answered each step, as fast as they answer
+(``--speed max``) or paced at ``--speed N``, and the gateway runs with the rig's real timeouts;
+the same options and ``--seed`` then give the same ``run.csv``. ``--no-lockstep`` free-runs at
+``--speed`` (default 10) with the gateway's rig-time timeouts stretched by speed/2.
+
 It prints one live progress line, ends when the controller is DONE, at the rig-time bound
 (``--duration``: then the controller is asked to finish: pull off, stop rotation) or on Ctrl-C,
 and then stops the processes (SIGTERM, then SIGKILL after ``TERM_TIMEOUT_S``). The run folder
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import socket
 import threading
@@ -33,13 +40,18 @@ from gateway.contract.cli_options import add_zenoh_arguments, child_zenoh_args, 
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import RigKeys, validate_rig_id
 from simrig.bench_procs import ProcessSet
-from simrig.bench_summary import format_summary, summarize, write_summary
+from simrig.bench_summary import format_summary, summarize, trim_at_done, write_summary
 from simrig.faults import FaultSchedule, add_fault_argument
 from simrig.labconfig import LabRigConfig
+from simrig.lockstep import parse_speed
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: Speed of a free-running bench when none is given.
+FREE_RUN_SPEED = 10.0
+#: A lock-step bench's wall-time bounds assume at least this speed (it runs 20-40x here).
+LOCKSTEP_BOUND_SPEED = 1.0
 #: SocketCAN interface used when present.
 VCAN = "vcan0"
 
@@ -54,7 +66,9 @@ class BenchOptions:
     seeker: str = "wob"
     wob0_kg: float = 15.0
     rpm: float = 200.0
-    speed: float = 10.0
+    #: Rig time per wall time; None: ``max`` in lock-step, 10 free-running.
+    speed: float | None = None
+    lockstep: bool = True
     #: Rig-time bound of the run, s (Article 2 runs: 460-800 s; 1200 s is 2 min wall at 10x).
     duration_s: float = 1200.0
     target_depth_m: float = 0.5
@@ -71,6 +85,18 @@ class BenchOptions:
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
     zenoh_args: list[str] = field(default_factory=list)
+
+    @property
+    def pace(self) -> float:
+        """The speed in effect (math.inf: lock-step as fast as the participants answer)."""
+        if self.speed is not None:
+            return self.speed
+        return math.inf if self.lockstep else FREE_RUN_SPEED
+
+    @property
+    def wall_speed(self) -> float:
+        """Speed assumed for the wall-time bounds (lock-step flat out: at least real time)."""
+        return min(self.pace, LOCKSTEP_BOUND_SPEED) if self.lockstep else self.pace
 
 
 def vcan_available(name: str = VCAN) -> bool:
@@ -120,19 +146,21 @@ BENCH_MAX_RESUMES = 15
 TIMEOUT_SPEED_SCALE = 2.0
 
 
-def gateway_config_text(rig: LabRigConfig, speed: float) -> str:
+def gateway_config_text(rig: LabRigConfig, speed: float, lockstep: bool = False) -> str:
     """Gateway TOML for the simulated rig.
 
     The load cell's initial tare is the rig's frame weight. The gateway's staleness timeouts are
-    in rig seconds; above ``TIMEOUT_SPEED_SCALE``x they are stretched by ``speed / scale`` so
-    that a few tens of ms of wall-time scheduling delay on a loaded machine is not a stale
-    command (at 10x, 25 ms of wall time is the default 0.25 s command TTL).
+    in rig seconds. Lock-step: the rig's defaults (rig time waits for the slowest participant,
+    so scheduling delay costs no rig time). Free-running above ``TIMEOUT_SPEED_SCALE``x they are
+    stretched by ``speed / scale`` so that a few tens of ms of wall-time scheduling delay on a
+    loaded machine is not a stale command (at 10x, 25 ms of wall time is the default 0.25 s TTL).
     """
-    k = max(1.0, speed / TIMEOUT_SPEED_SCALE)
+    k = 1.0 if lockstep else max(1.0, speed / TIMEOUT_SPEED_SCALE)
     return ("# written by simrig bench\n[loadcell]\n"
             f"tare_kg = {rig.tare_kg}  # simulated guide frame + top drive\n"
-            f"[timeouts]  # defaults x {k:g} for speed {speed:g}\n"
-            f"watchdog_s = {0.5 * k:g}\ncommand_ttl_s = {0.25 * k:g}\nstatus_timeout_s = {0.1 * k:g}\n"
+            + ("[timeouts]  # the rig's defaults (lock-step)\n" if lockstep else
+               f"[timeouts]  # defaults x {k:g} for speed {speed:g}\n")
+            + f"watchdog_s = {0.5 * k:g}\ncommand_ttl_s = {0.25 * k:g}\nstatus_timeout_s = {0.1 * k:g}\n"
             f"future_tolerance_s = {0.1 * k:g}\n")
 
 
@@ -152,8 +180,11 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         gw_bus = ["-i", "remote", "-c", f"ws://127.0.0.1:{can_port}/"]
     ep = opts.endpoint
     # Each child also gets its own time bound, so none outlives a bench that was SIGKILLed.
-    wall_s = f"{opts.duration_s / opts.speed + ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S:.0f}"
-    rig_s = f"{opts.duration_s + opts.speed * (ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S):.0f}"
+    slack_s = ProcessSet.WALL_SLACK_S + 2 * ProcessSet.STOP_GRACE_S
+    wall_s = f"{opts.duration_s / opts.wall_speed + slack_s:.0f}"
+    rig_s = f"{opts.duration_s + min(opts.pace, 300.0) * slack_s:.0f}"
+    pace = "max" if not math.isfinite(opts.pace) else str(opts.pace)
+    lockstep = ["--lockstep"] if opts.lockstep else []
     zargs = opts.zenoh_args
     ctl = ["run", "-e", ep, *zargs, "--rig-id", opts.rig_id, "--exit-when-done", "--wall-duration", wall_s,
            "--max-resumes", str(BENCH_MAX_RESUMES), "--seeker", opts.seeker,
@@ -164,8 +195,12 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         ctl += ["--warm-start"]
     if opts.formation_guard:
         ctl += ["--formation-guard"]
-    return {
-        "simrig": _python_m("simrig", "run", *sim_bus, "--speed", str(opts.speed), "--formation", opts.formation,
+    if opts.lockstep:
+        # The rig-time bound and the start in the controller itself: the same rig time every run
+        # (an operator's cmd/program start would land at whatever rig time the wall clock says).
+        ctl += ["--duration", str(opts.duration_s), "--start"]
+    cmds = {
+        "simrig": _python_m("simrig", "run", *sim_bus, *lockstep, "--speed", pace, "--formation", opts.formation,
                             "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
                             "--duration", rig_s, *(f"--fault={spec}" for spec in opts.faults)),
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
@@ -177,6 +212,9 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "program": _python_m("controller", "program", "start", "-e", ep, *zargs, "--rig-id", opts.rig_id,
                              "--timeout", f"{ProcessSet.STARTUP_TIMEOUT_S:g}"),
     }
+    if opts.lockstep:
+        del cmds["program"]  # started by --start (above)
+    return cmds
 
 
 @dataclass
@@ -194,18 +232,20 @@ def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = No
     endpoint_port(opts.endpoint)
     stop = stop or threading.Event()
     run_dir = make_run_dir(opts.out_dir)
-    (run_dir / "gateway.toml").write_text(gateway_config_text(LabRigConfig(), opts.speed))
+    (run_dir / "gateway.toml").write_text(gateway_config_text(LabRigConfig(), opts.pace, opts.lockstep))
     use_vcan = opts.can == "vcan" or (opts.can == "auto" and vcan_available())
     can_port = None if use_vcan else free_port()
     cmds = commands(opts, run_dir, can_port)
     can_text = f"socketcan {VCAN}" if use_vcan else f"python-can-remote ws://127.0.0.1:{can_port}/"
+    mode = "lock-step" if opts.lockstep else "free-running"
     out.write(f"bench: run folder {run_dir}, CAN {can_text}, Zenoh {opts.endpoint}, rig {opts.rig_id}, "
-              f"speed {opts.speed:g}x\n")
+              f"{mode}, speed {'max' if not math.isfinite(opts.pace) else format(opts.pace, 'g') + 'x'}\n")
     out.flush()
     procs = ProcessSet(run_dir, RigKeys(opts.rig_id), opts.endpoint, out)
     process_faults: list[str] = []
     try:
-        process_faults = procs.run(cmds, can_port, opts.duration_s, opts.speed, stop)
+        process_faults = procs.run(cmds, can_port, opts.duration_s, opts.wall_speed, stop,
+                                   rig_bound=not opts.lockstep)
     except ConfigError as e:
         if "already in use" in str(e):
             raise
@@ -216,15 +256,20 @@ def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = No
         procs.stop_all()
     process_faults += procs.exit_faults()
     out.write("\n")
-    meta = {"options": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()},
-            "can": "socketcan" if use_vcan else "remote", "exit_codes": procs.exit_codes(),
-            "started_utc": run_dir.name}
-    summary = finish(run_dir, meta, process_faults, out)
+    options = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
+    options["speed"] = "max" if not math.isfinite(opts.pace) else opts.pace
+    meta = {"options": options, "can": "socketcan" if use_vcan else "remote", "exit_codes": procs.exit_codes(),
+            "started_utc": run_dir.name, "wall_s": round(procs.wall_s, 2)}
+    summary = finish(run_dir, meta, process_faults, out, trim=opts.lockstep)
     return BenchResult(run_dir, summary, procs.exit_codes())
 
 
-def finish(run_dir: Path, meta: dict[str, Any], process_faults: list[str], out: TextIO) -> dict[str, Any]:
-    """Export CSV, plot, summarise (each step runs even if an earlier one failed)."""
+def finish(run_dir: Path, meta: dict[str, Any], process_faults: list[str], out: TextIO,
+           trim: bool = False) -> dict[str, Any]:
+    """Export CSV, plot, summarise (each step runs even if an earlier one failed).
+
+    ``trim`` (lock-step): ``run.csv`` ends at the controller's DONE (see :func:`trim_at_done`).
+    """
     rec = run_dir / "recording.mcap"
     csv_path, png = run_dir / "run.csv", run_dir / "run.png"
     faults = list(process_faults)
@@ -236,6 +281,8 @@ def finish(run_dir: Path, meta: dict[str, Any], process_faults: list[str], out: 
             code = ProcessSet.run_tool(_python_m("gateway.telemetry", *args), run_dir / f"{what}.log")
             if code != 0:
                 faults.append(f"telemetry {what} exited with {code} (see {what}.log)")
+            if what == "export" and trim and code == 0 and csv_path.exists():
+                meta["trimmed_at_t_s"] = trim_at_done(csv_path)
     if csv_path.exists():
         summary = summarize(csv_path, meta, faults)
     else:
@@ -262,7 +309,12 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seeker", choices=("wob", "wob_rpm"), default=d.seeker, help="WOB-only or WOB+RPM seeker")
     p.add_argument("--wob0", type=float, default=d.wob0_kg, metavar="KG", help="starting WOB0 (default 15 kg)")
     p.add_argument("--rpm", type=float, default=d.rpm, help="RPM / RPM0 (default 200)")
-    p.add_argument("--speed", type=positive_float, default=d.speed, help="rig time per wall time (default 10)")
+    p.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=d.lockstep,
+                   help="lock-step rig time (default): each step waits for gateway and controller, real "
+                        "gateway timeouts, deterministic per --seed; --no-lockstep free-runs at --speed")
+    p.add_argument("--speed", type=parse_speed, default=None,
+                   help=f"rig time per wall time: max (lock-step default: as fast as answered) or N "
+                        f"(free-running default {FREE_RUN_SPEED:g})")
     p.add_argument("--duration", type=positive_float, default=d.duration_s, metavar="RIG_S",
                    help=f"bound of the run in seconds of rig time (default {d.duration_s:g} s; the target depth "
                         "usually ends it first)")
@@ -297,8 +349,10 @@ def bench_command(ns: argparse.Namespace) -> int:
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
-                        warm_start=ns.warm_start, formation_guard=ns.formation_guard)
+                        warm_start=ns.warm_start, formation_guard=ns.formation_guard, lockstep=ns.lockstep)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
+    if not ns.lockstep and ns.speed is not None and not math.isfinite(ns.speed):
+        raise ConfigError("--speed max needs lock-step (drop --no-lockstep)")
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:

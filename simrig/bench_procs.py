@@ -68,6 +68,8 @@ class ProcessSet:
         self.children: dict[str, Child] = {}
         self._lock = threading.Lock()
         self._ctl: dict[str, Any] = {}
+        #: Wall time from the controller's start to the end of the watch, s.
+        self.wall_s = 0.0
 
     # --- starting ---------------------------------------------------------------------------
     def start(self, name: str, cmd: list[str]) -> Child:
@@ -94,8 +96,12 @@ class ProcessSet:
         raise ConfigError(f"{what} not ready after {self.STARTUP_TIMEOUT_S:g} s")
 
     def run(self, cmds: dict[str, list[str]], can_port: int | None, duration_s: float, speed: float,
-            stop: threading.Event) -> list[str]:
-        """Start everything, watch until done / duration / stop; return process faults."""
+            stop: threading.Event, rig_bound: bool = True) -> list[str]:
+        """Start everything, watch until done / duration / stop; return process faults.
+
+        ``rig_bound``: the bench asks the controller to finish at ``duration_s`` of rig time (False:
+        the controller bounds itself, as in lock-step); ``speed`` sizes the wall-time bound.
+        """
         port = int(self.endpoint.rsplit(":", 1)[1])
         if _port_open(port):
             raise ConfigError(f"Zenoh endpoint {self.endpoint} is already in use (another bench or router?); "
@@ -126,8 +132,13 @@ class ProcessSet:
                 log_path = self.run_dir / "recorder.log"
                 self._wait_for("recorder", lambda: b"recording rig/" in log_path.read_bytes(), rec)
                 ctl = self.start("controller", cmds["controller"])
-                self._operator_start(cmds["program"], ctl)
-                return self._watch(duration_s, speed, stop)
+                if "program" in cmds:
+                    self._operator_start(cmds["program"], ctl)
+                t0 = time.monotonic()
+                try:
+                    return self._watch(duration_s, speed, stop, rig_bound)
+                finally:
+                    self.wall_s = time.monotonic() - t0
             finally:
                 for sub in subs:
                     sub.undeclare()
@@ -150,7 +161,7 @@ class ProcessSet:
         with self._lock:
             self._ctl = obj
 
-    def _watch(self, duration_s: float, speed: float, stop: threading.Event) -> list[str]:
+    def _watch(self, duration_s: float, speed: float, stop: threading.Event, rig_bound: bool) -> list[str]:
         faults: list[str] = []
         wall_deadline = time.monotonic() + duration_s / speed + self.WALL_SLACK_S
         t_start: float | None = None
@@ -176,7 +187,7 @@ class ProcessSet:
                 t = self._ctl.get("t")
             if isinstance(t, (int, float)) and t_start is None:
                 t_start = float(t)
-            over = t_start is not None and isinstance(t, (int, float)) and t - t_start >= duration_s
+            over = rig_bound and t_start is not None and isinstance(t, (int, float)) and t - t_start >= duration_s
             if not finishing and (stop.is_set() or over or now > wall_deadline):
                 why = "stop requested" if stop.is_set() else ("rig-time bound" if over else "wall-time bound")
                 if now > wall_deadline:

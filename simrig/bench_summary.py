@@ -193,6 +193,37 @@ def summarize(csv_path: str | os.PathLike[str], meta: dict[str, Any] | None = No
     }
 
 
+def trim_at_done(csv_path: str | os.PathLike[str]) -> float | None:
+    """Cut ``run.csv`` after its first row in phase ``done``; return that row's ``t`` (None: no cut).
+
+    A lock-step run's rows are the same every run up to the controller's DONE; after it the
+    controller leaves and the rig runs on until the bench stops the recorder, a wall-time
+    matter. So a lock-step run ends at DONE (the recording keeps everything).
+    """
+    with open(csv_path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or "phase" not in header or "t" not in header:
+            return None
+        phase_col, t_col = header.index("phase"), header.index("t")
+        rows: list[list[str]] = []
+        t_done: float | None = None
+        for row in reader:
+            rows.append(row)
+            if len(row) > phase_col and row[phase_col] == "done":
+                t_done = _num(row[t_col])
+                break
+    if t_done is None:
+        return None
+    tmp = Path(csv_path).with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+    tmp.replace(csv_path)
+    return t_done
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """Human-readable summary (summary.txt and the bench's last words)."""
 

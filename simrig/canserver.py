@@ -16,6 +16,7 @@ open (its queue then grows with every frame); :class:`_ClientHandler` closes it 
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import uuid
 from dataclasses import dataclass, field
@@ -49,6 +50,9 @@ class _ClientHandler(ClientRequestHandler):
 
     def start_websocket(self) -> None:
         logger.info("python-can-remote connection from %s", self.address_string())
+        # Each frame is one small write: without TCP_NODELAY Nagle holds it back until the previous
+        # one is acknowledged (delayed ACK: tens of ms on loopback, per lock-step round trip).
+        self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.send_response(101)
         self.send_header("Upgrade", "WebSocket")
         self.send_header("Connection", "Upgrade")

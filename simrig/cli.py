@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import threading
 from collections.abc import Sequence
@@ -27,6 +28,7 @@ from simrig.demo import drill_off, format_table
 from simrig.faults import FaultSchedule, add_fault_argument
 from simrig.formations import FORMATIONS, by_name
 from simrig.founder import founder_rop
+from simrig.lockstep import DEFAULT_ACK_TIMEOUT_S, LockstepRunner, parse_speed
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 
@@ -57,9 +59,16 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
                              f"kernel CAN; needs rigbus[desk]); HOST defaults to {DEFAULT_CAN_HOST}, PORT 0 picks "
                              "a free port. "
                              "Prints the ws:// URL clients use with -i remote -c URL")
-    parser.add_argument("--speed", type=positive_float, default=1.0,
+    parser.add_argument("--speed", type=parse_speed, default=1.0,
                         help="rig time per wall time (default 1; larger runs faster, flat out if the "
-                             "machine cannot keep up); carried in RIG_CLOCK")
+                             "machine cannot keep up); carried in RIG_CLOCK. With --lockstep, max: as fast "
+                             "as the gateway and controller answer")
+    parser.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=False,
+                        help="lock-step rig time: each step waits for the gateway's STEP_ACK (RIG_CLOCK "
+                             "lockstep flag; docs/simrig.md). Default off: free-running as a real rig")
+    parser.add_argument("--ack-timeout", type=positive_float, default=DEFAULT_ACK_TIMEOUT_S, metavar="SECONDS",
+                        help="lock-step: wall time without a STEP_ACK after which rig time runs on "
+                             f"(default {DEFAULT_ACK_TIMEOUT_S:g} s)")
     _add_rig_arguments(parser)
     add_fault_argument(parser)
     parser.add_argument("--duration", type=positive_float, default=None, metavar="RIG_S",
@@ -129,16 +138,23 @@ def run_command(ns: argparse.Namespace) -> int:
         except argparse.ArgumentError as e:
             raise ConfigError(f"{bus_open_error_text(e, bus_description(ns))}; give --interface/--channel "
                               "(or a python-can config file) or --serve-can HOST:PORT") from e
+    if not ns.lockstep and not math.isfinite(ns.speed):
+        raise ConfigError("--speed max needs --lockstep (a free-running rig needs a finite pace)")
     stop = threading.Event()
     node = SimRigNode(bus, rig, speed=ns.speed, faults=faults)
+    runner = LockstepRunner(node, ack_timeout_s=ns.ack_timeout) if ns.lockstep else None
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         # the rig's e-stop button: SIGUSR1 presses it, SIGUSR2 releases it (drives then need a reset)
         signal.signal(signal.SIGUSR1, lambda *_: node.press_estop())
         signal.signal(signal.SIGUSR2, lambda *_: node.release_estop())
-    logger.info("simrig on %s: formation %s, speed %g, seed %d", bus.channel_info, ns.formation, ns.speed, ns.seed)
+    logger.info("simrig on %s: formation %s, speed %g, seed %d%s", bus.channel_info, ns.formation, ns.speed, ns.seed,
+                ", lock-step" if runner else "")
     try:
-        node.run(duration_s=ns.duration, stop=stop)
+        if runner is not None:
+            runner.run(duration_s=ns.duration, stop=stop)
+        else:
+            node.run(duration_s=ns.duration, stop=stop)
     except KeyboardInterrupt:
         pass
     finally:
@@ -149,6 +165,10 @@ def run_command(ns: argparse.Namespace) -> int:
     print(f"simrig: stopped at rig time {rig.t_s:.2f} s: {c.tx_frames} frames sent, {c.rx_commands} commands, "
           f"{c.bad_total} bad frames {dict(c.bad_frames)}, timeouts {dict(c.command_timeouts)}, "
           f"{c.link_errors} link errors, {c.late_master_waits} waits for a late master", flush=True)
+    if runner is not None:
+        lc = runner.counters
+        print(f"simrig: lock-step: {lc.acks} acks, {lc.ack_timeouts} steps without one, {lc.stale_acks} stale, "
+              f"{lc.hellos} start-up clock frames, {lc.wait_wall_s:.2f} s wall waiting", flush=True)
     return 0
 
 

@@ -120,6 +120,11 @@ class SimRigNode:
         self._tx = TxCounter()
         self._tracker = CounterTracker()
         self._cmd_ids = {self.codec.frame_id(n): n for n in self.COMMANDS}
+        self._ack_id = self.codec.frame_id("STEP_ACK")
+        #: RIG_CLOCK ``lockstep`` flag: set by :class:`simrig.lockstep.LockstepRunner`.
+        self.lockstep = False
+        #: ``time`` of the last RIG_CLOCK sent (what the gateway's STEP_ACK echoes; faults may skew it).
+        self.clock_sent_s = 0.0
         self._cycle_steps = {n: max(1, round(self.codec.cycle_time_s(n) / self.STEP_S)) for n in self.STATUS}
         self._ranges = {
             (m.name, s.name): (float(s.minimum), float(s.maximum))
@@ -151,8 +156,12 @@ class SimRigNode:
     # --- one rig step ------------------------------------------------------------------------
     def step(self) -> None:
         """Receive, apply commands, watchdogs, physics, transmit. Never blocks."""
+        self._receive(self.rig.t_s)
+        self.advance()
+
+    def advance(self) -> None:
+        """Watchdogs, physics, transmit: a step without receiving (lock-step receives on its own)."""
         t = self.rig.t_s
-        self._receive(t)
         self._watchdogs(t)
         if self.faults:
             self._apply_faults(t)
@@ -169,25 +178,41 @@ class SimRigNode:
                 return
             if msg is None:
                 return
-            self.counters.rx_frames += 1
-            try:
-                frame = self.codec.decode_message(msg)
-                name = self._cmd_ids.get(frame.frame_id)
-                if name is None:
-                    self.counters.rx_foreign += 1
-                    continue
-                self.counters.missed_commands += self._tracker.check(frame)
-            except FrameError as e:
-                self.counters.bad_frames[type(e).__name__] += 1
-                logger.debug("dropped frame 0x%03X at rig time %.3f s: %s", msg.arbitration_id, t, e)
-                continue
-            logger.log(FRAME_LOG_LEVEL, "rx %s %s", name, frame.signals)
-            self.counters.rx_commands += 1
-            self._apply(name, frame, t)
+            self.handle_message(msg, t)
 
-    def _recv(self) -> can.Message | None:
+    def handle_message(self, msg: can.Message, t: float) -> DecodedFrame | None:
+        """Decode one received frame and apply it if it is a command; return it if it was valid.
+
+        A STEP_ACK (lock-step, :mod:`simrig.lockstep`) is returned, not applied; other valid
+        frames that are not commands (another node's status) are counted and ignored.
+        """
+        self.counters.rx_frames += 1
         try:
-            return self.bus.recv(timeout=0.0)
+            frame = self.codec.decode_message(msg)
+            name = self._cmd_ids.get(frame.frame_id)
+            if name is None:
+                if frame.frame_id != self._ack_id:
+                    self.counters.rx_foreign += 1
+                    return None
+                self._tracker.check(frame)
+                return frame
+            self.counters.missed_commands += self._tracker.check(frame)
+        except FrameError as e:
+            self.counters.bad_frames[type(e).__name__] += 1
+            logger.debug("dropped frame 0x%03X at rig time %.3f s: %s", msg.arbitration_id, t, e)
+            return None
+        logger.log(FRAME_LOG_LEVEL, "rx %s %s", name, frame.signals)
+        self.counters.rx_commands += 1
+        self._apply(name, frame, t)
+        return frame
+
+    def recv(self, timeout_s: float = 0.0) -> can.Message | None:
+        """One frame from the bus (None after ``timeout_s``); raises :class:`LinkError` if the link is dead."""
+        return self._recv(timeout_s)
+
+    def _recv(self, timeout_s: float = 0.0) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout=timeout_s)
         except _LINK_ERRORS as e:
             raise LinkError(f"CAN receive on {self.bus.channel_info} failed: {type(e).__name__}: {e}") from e
 
@@ -266,11 +291,17 @@ class SimRigNode:
         faults = self.faults
         if n % due["RIG_CLOCK"] == 0:
             # RIG_CLOCK time wraps modulo its 32-bit range instead of saturating (consumers unwrap).
-            frames.append(("RIG_CLOCK", {"time": wrap_time_s(faults.clock_time(s.t_s)),
-                                         "speed": faults.clock_speed(s.t_s, self.speed)}))
+            self.clock_sent_s = wrap_time_s(faults.clock_time(s.t_s))
+            frames.append(("RIG_CLOCK", {"time": self.clock_sent_s, "speed": faults.clock_speed(s.t_s, self.speed),
+                                         "lockstep": int(self.lockstep)}))
         if n % due["INTERLOCKS"] == 0:
             frames.append(("INTERLOCKS", {"upper_limit": s.upper_limit, "lower_limit": s.lower_limit,
                                           "estop": s.estop, "target_depth": s.target_depth}))
+        # PUMP_STATUS before the drive and load-cell frames: the gateway's cycle runs on the last
+        # of those, so the step's pump reading is already in (lock-step: nothing of a step after its cycle).
+        if n % due["PUMP_STATUS"] == 0:
+            frames.append(("PUMP_STATUS", {"flow": s.flow_lpm, "pressure": s.pressure_bar,
+                                           "state": int(s.pump_state)}))
         if n % due["HOIST_STATUS"] == 0:
             frames.append(("HOIST_STATUS", {"position": s.block_pos_m, "velocity": s.hoist_vel_m_s,
                                             "state": int(s.hoist_state), "fault": int(s.hoist_fault)}))
@@ -280,13 +311,14 @@ class SimRigNode:
         if n % due["LOADCELL"] == 0:
             frames.append(("LOADCELL", {"hookload": s.hookload_kg,
                                         "overload": s.overload or faults.overload(s.t_s)}))
-        if n % due["PUMP_STATUS"] == 0:
-            frames.append(("PUMP_STATUS", {"flow": s.flow_lpm, "pressure": s.pressure_bar,
-                                           "state": int(s.pump_state)}))
         for name, signals in frames:
             if faults and faults.silenced(name, s.t_s):
                 continue
             self._send(name, signals, s.t_s)
+
+    def send_frame(self, name: str, signals: dict[str, float]) -> None:
+        """Send one frame now, stamped with the current rig time (range-clamped like every frame)."""
+        self._send(name, signals, self.rig.t_s)
 
     def _send(self, name: str, signals: dict[str, float], t: float) -> None:
         ranges = self._ranges
@@ -306,6 +338,10 @@ class SimRigNode:
             self._link_lost("send", LinkError(f"CAN send of {name} failed: {type(e).__name__}: {e}"))
             return
         self.counters.tx_frames += 1
+
+    def link_lost(self, what: str, error: LinkError) -> None:
+        """Count and (rate-limited) log a lost link."""
+        self._link_lost(what, error)
 
     def _link_lost(self, what: str, error: LinkError) -> None:
         self.counters.link_errors += 1

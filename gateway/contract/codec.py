@@ -39,6 +39,9 @@ from gateway.contract.errors import (
 COUNTER_SIGNAL = "counter"
 CRC_SIGNAL = "crc"
 COUNTER_MODULO = 256
+#: Signals added to a frame after rigbus-1.0 that an encoder may omit (they then encode as this
+#: value), so a node written before them keeps sending valid frames: RIG_CLOCK ``lockstep``.
+DEFAULTED_SIGNALS: dict[str, dict[str, int]] = {"RIG_CLOCK": {"lockstep": 0}}
 
 
 def _crc8_table() -> tuple[int, ...]:
@@ -140,7 +143,8 @@ class RigCodec:
         Raises :class:`SignalRangeError` for a value outside the DBC range or a missing signal.
         """
         msg = self.message(name)
-        values: dict[str, float | int] = {k: (int(v) if isinstance(v, bool) else v) for k, v in signals.items()}
+        values: dict[str, float | int] = {**DEFAULTED_SIGNALS.get(name, {})}
+        values.update({k: (int(v) if isinstance(v, bool) else v) for k, v in signals.items()})
         values[COUNTER_SIGNAL] = counter % COUNTER_MODULO
         values[CRC_SIGNAL] = 0
         try:

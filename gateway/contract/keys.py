@@ -14,6 +14,8 @@ Key space (``<rig_id>`` from config, default ``sim0``)::
     rig/<rig_id>/alive/controller   liveliness token
     rig/<rig_id>/config/gateway     queryable: limits, rig id, DBC hash, versions
     rig/<rig_id>/tare               queryable: re-zero the load cell (off bottom only)
+    rig/<rig_id>/lockstep/controller  controller -> gateway  lock-step: done answering meas t
+                                    (only while meas.lockstep is true; docs/gateway.md "Lock-step")
 """
 
 from __future__ import annotations
@@ -117,6 +119,10 @@ class RigKeys:
     @property
     def tare(self) -> str:
         return self._key("tare")
+
+    @property
+    def lockstep_controller(self) -> str:
+        return self._key("lockstep/controller")
 
     def suffix(self, key: str) -> str | None:
         """The part of ``key`` after ``rig/<id>/``, or None if the key is not this rig's."""

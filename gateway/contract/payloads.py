@@ -251,6 +251,31 @@ class ProgramCommand:
         return pack({"action": self.action.value, "seq": self.seq, "t": self.t})
 
 
+@dataclass(frozen=True, slots=True)
+class StepReply:
+    """``lockstep/controller``: {t, seq, cmd_seq}, lock-step only (``meas.lockstep`` true).
+
+    The controller has published everything it sends in reply to the ``meas`` stamped ``t``
+    (its rig time, as every command it sent for it carries in ``t``); ``cmd_seq`` is the ``seq``
+    of the last ``cmd/hoist`` + ``cmd/topdrive`` it sent for it (0: none). ``seq`` +1 per reply.
+    """
+
+    t: float
+    seq: int
+    cmd_seq: int = 0
+
+    @classmethod
+    def from_payload(cls, data: bytes | bytearray | memoryview) -> StepReply:
+        obj = unpack(data)
+        cmd_seq = obj.get("cmd_seq", 0)
+        if isinstance(cmd_seq, bool) or not isinstance(cmd_seq, int) or not 0 <= cmd_seq < 2**63:
+            raise PayloadError(f'field "cmd_seq" must be an integer in [0, 2**63), got {cmd_seq!r}')
+        return cls(get_number(obj, "t"), get_seq(obj), cmd_seq)
+
+    def to_payload(self) -> bytes:
+        return pack({"t": self.t, "seq": self.seq, "cmd_seq": self.cmd_seq})
+
+
 # --- telemetry -----------------------------------------------------------------------------
 @dataclass(slots=True)
 class Measurement:
@@ -281,6 +306,9 @@ class Measurement:
     hoist_fault: int = 0
     topdrive_fault: int = 0
     speed: float = 1.0
+    #: The rig runs lock-step (RIG_CLOCK ``lockstep``): a controller answers every meas on
+    #: ``lockstep/controller``; false on a real rig.
+    lockstep: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_payload(self) -> bytes:
