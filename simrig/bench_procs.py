@@ -57,6 +57,9 @@ class ProcessSet:
     WALL_SLACK_S = 120.0
     #: Poll period while waiting for a process to come up, s.
     POLL_S = 0.05
+    #: After the controller died on its own, the rest keep running this long, s (wall): the
+    #: recording then shows the gateway's reaction (its watchdog, in rig time).
+    AFTER_CRASH_S = 3.0
     #: Telemetry tools (export, plot) must finish within this, s.
     TOOL_TIMEOUT_S = 300.0
 
@@ -70,6 +73,8 @@ class ProcessSet:
         self._ctl: dict[str, Any] = {}
         #: Wall time from the controller's start to the end of the watch, s.
         self.wall_s = 0.0
+        #: Wall time the others keep running (and recording) after the controller died, s.
+        self.after_crash_s = self.AFTER_CRASH_S
 
     # --- starting ---------------------------------------------------------------------------
     def start(self, name: str, cmd: list[str]) -> Child:
@@ -177,6 +182,8 @@ class ProcessSet:
                 stop.wait(self.PROGRESS_PERIOD_S)
             self.progress()
             if ctl.popen.poll() is not None:
+                if ctl.popen.returncode != 0 and not ctl.stopped_by_us:
+                    time.sleep(self.after_crash_s)  # record how the gateway reacts (rig time runs on)
                 return faults
             for name, child in self.children.items():
                 if name != "controller" and child.popen.poll() is not None:

@@ -211,7 +211,7 @@ def trim_at_done(csv_path: str | os.PathLike[str]) -> float | None:
         for row in reader:
             rows.append(row)
             if len(row) > phase_col and row[phase_col] == "done":
-                t_done = _num(row[t_col])
+                t_done = _rounded(_num(row[t_col]), 3)
                 break
     if t_done is None:
         return None
