@@ -143,7 +143,7 @@ def test_gateway_config_for_the_bench_scales_rig_time_timeouts() -> None:
 
 
 def test_commands_use_vcan_or_the_simrigs_remote_server(tmp_path: Path) -> None:
-    opts = BenchOptions(torque_limit_nm=4.5, seeker="wob_rpm", formation="AB", founder=False)
+    opts = BenchOptions(torque_limit_nm=4.5, seeker="wob_rpm", formation="AB", founder=False, lockstep=False)
     remote = commands(opts, tmp_path, can_port=12345)
     assert remote["simrig"][3:6] == ["run", "--serve-can", "127.0.0.1:12345"]
     assert remote["gateway"][4:8] == ["-i", "remote", "-c", "ws://127.0.0.1:12345/"]
@@ -157,6 +157,18 @@ def test_commands_use_vcan_or_the_simrigs_remote_server(tmp_path: Path) -> None:
     assert program[program.index("-e") + 1] == opts.endpoint
     vcan = commands(opts, tmp_path, can_port=None)
     assert ["-i", "socketcan", "-c", "vcan0"] == vcan["simrig"][4:8] == vcan["gateway"][4:8]
+
+
+def test_lockstep_bench_starts_and_bounds_the_program_in_rig_time(tmp_path: Path) -> None:
+    """Lock-step: --start and the rig-time --duration in the controller (an operator's cmd/program
+    or the bench's SIGTERM would land at whatever rig time the wall clock says)."""
+    cmds = commands(BenchOptions(duration_s=90.0), tmp_path, can_port=12345)
+    ctl, sim = cmds["controller"], cmds["simrig"]
+    assert "--start" in ctl and ctl[ctl.index("--duration") + 1] == "90.0" and "program" not in cmds
+    assert "--lockstep" in sim and sim[sim.index("--speed") + 1] == "max"
+    real = tomllib.loads(gateway_config_text(LabRigConfig(), speed=float("inf"), lockstep=True))
+    assert real["timeouts"] == {"watchdog_s": 0.5, "command_ttl_s": 0.25, "status_timeout_s": 0.1,
+                                "future_tolerance_s": 0.1}
 
 
 def _write_csv(path: Path, rows: list[dict[str, object]]) -> None:

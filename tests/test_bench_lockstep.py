@@ -103,7 +103,7 @@ def test_killing_the_controller_in_lockstep_safe_stops_within_the_watchdog_in_ri
             os.killpg(proc.pid, signal.SIGKILL)
     run = log.parent
     last_cmd_t, stop_t = None, None
-    for record in read_recording(run / "recording.rbrec"):
+    for record in read_recording(run / "recording.mcap"):
         if not record.payload:
             continue
         key = str(record.key)
