@@ -142,6 +142,10 @@ def _insert(conf: zenoh.Config, key: str, value: object, what: str) -> None:
         raise ConfigError(f"{what}: {zenoh_error_text(e)}") from e
 
 
+#: Reconnection of a lost ``connect`` endpoint: first retry after 250 ms, then at most every 1 s.
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+
+
 def make_config(
     mode: str | None = None,
     connect: Sequence[str] = (),
@@ -183,6 +187,9 @@ def make_config(
     if lease_ms is not None or not config_file:
         _insert(conf, "transport/link/tx/lease", int(lease_ms or DEFAULT_LEASE_MS), "--lease-ms")
     if not config_file:
+        # Reconnect fast after a link comes back (Zenoh's default backs off to 4 s): live data
+        # must be back within ~2 s of a healed partition (tests/network).
+        _insert(conf, "connect/retry", CONNECT_RETRY, "connect retry")
         for priority in _TX_QUEUE_PRIORITIES:
             _insert(conf, f"transport/link/tx/queue/size/{priority}", TX_QUEUE_BATCHES, "queue size")
     if timestamping:
