@@ -52,7 +52,7 @@ def _meas_seqs(path: Path) -> list[tuple[int, int, str]]:
     out = []
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages(topics=[f"rig/{RIG_ID}/meas"], log_time_order=False):
+        for _schema, _channel, message in reader.iter_messages(topics=[f"rig/{RIG_ID}/meas"], log_time_order=False):
             m = json.loads(message.data)
             out.append((int(m["seq"]), message.log_time, str(m["state"])))
     return out
@@ -102,7 +102,9 @@ def test_a_partition_loses_no_meas_and_drilling_goes_on(tmp_path: Path) -> None:
             pytest.fail(f"no drilling seen from the remote host:\n{bench.log()[-3000:]}\n{remote.log()[-2000:]}")
         table = []
         for cut_s in cuts_s:
-            before = _remote_lines(remote.log())[-1][1]
+            before_row = _remote_lines(remote.log())[-1]
+            assert before_row[2] == "ACTIVE", f"not drilling before the {cut_s} s cut: {before_row}"
+            before = before_row[1]
             t_cut = time.time()
             topo.cut("rig1", "control")
             time.sleep(cut_s)
@@ -130,8 +132,8 @@ def test_a_partition_loses_no_meas_and_drilling_goes_on(tmp_path: Path) -> None:
     seqs = sorted({s for s, _, _ in rec})
     first, last = seqs[0], seqs[-1]
     missing = sorted(set(range(first, last + 1)) - set(seqs))
-    states = {state for _, _, state in rec if state}
     recorded = set(seqs)
+    state_by_seq = {s: state for s, _, state in rec}
     lines = ["", "| cut (wall s) | samples missed live (remote) | recovered (control recording) | lost | "
              "live data back after heal (s) |", "|---:|---:|---:|---:|---:|"]
     for row in table:
@@ -144,6 +146,7 @@ def test_a_partition_loses_no_meas_and_drilling_goes_on(tmp_path: Path) -> None:
         late = {s for s, log_ns, _ in rec if log_ns >= heal_ns and s in cut_range}
         lost = [s for s in cut_range if s not in recorded]
         row["lost"] = len(lost)
+        row["states"] = {state_by_seq[s] for s in cut_range if s in state_by_seq}
         resume = "never" if row["resume_s"] is None else f"{row['resume_s']:.2f}"
         lines.append(f"| {row['cut_s']:.0f} | {sum(1 for s in cut_range if s not in live)} | {len(late)} | "
                      f"{len(lost)} | {resume} |")
@@ -151,4 +154,5 @@ def test_a_partition_loses_no_meas_and_drilling_goes_on(tmp_path: Path) -> None:
     assert not missing, f"{len(missing)} meas seq missing from the control-room recording, e.g. {missing[:10]}"
     for row in table:
         assert row["resume_s"] is not None and row["resume_s"] <= 2.0, f"live data back after {row['resume_s']} s"
-    assert states <= {"ACTIVE"} or "SAFE_STOP" not in states, f"the gateway left ACTIVE during the cuts: {states}"
+        # The controller is local to the rig: a cut of the control-room link changes nothing there.
+        assert row["states"] == {"ACTIVE"}, f"the gateway left ACTIVE during the {row['cut_s']} s cut: {row['states']}"
