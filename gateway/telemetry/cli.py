@@ -156,6 +156,23 @@ def cmd_replay(ns: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_web(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.web import require_aiohttp, serve
+
+    require_aiohttp()
+
+    def ready(url: str) -> None:
+        print(f"dashboard of rig/{ns.rig_id} at {url}", file=sys.stderr, flush=True)
+
+    with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
+        if ns.wall_duration is not None:
+            timer = threading.Timer(ns.wall_duration, stop.set)
+            timer.daemon = True
+            timer.start()
+        serve(session, ns.rig_id, ns.http, stop, ready)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = CliParser(prog="python -m gateway.telemetry", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -199,6 +216,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", dest="progress_output", action="store_false", help="no progress line")
     add_zenoh_arguments(p)
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("web", help="live web dashboard (read-only) on --http, default 127.0.0.1:8080")
+    _add_rig_arguments(p)
+    p.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT",
+                   help="address to serve on (default 127.0.0.1:8080; port 0: any free port)")
+    p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                   help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
+    p.set_defaults(func=cmd_web)
 
     p = sub.add_parser("export", help="export a recording to CSV")
     p.add_argument("input", help="recording file")
