@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench soak fault security lint benchmarks clean
+.PHONY: test bench soak fault security lint benchmarks clean browser
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,7 +13,15 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[plot,desk,web,parquet,monitor,test]'
 	touch $(STAMP)
 
-test: $(STAMP)
+# Debian's chromium for the dashboard's browser tests (tests/test_telemetry_web.py), installed
+# the way CI can (it runs as root); where it cannot be installed those tests skip and say why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
+	  echo "chromium not installed (needs root and apt-get): the browser tests will skip"
+
+test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -m "not soak" -q
 

@@ -47,7 +47,7 @@
       series: [{}].concat(spec.series.map(([, label, stroke, width, dash]) =>
         ({ label, stroke, width, dash, spanGaps: false, points: { show: false } }))),
       axes: [
-        { stroke: "#6b7280", grid: { stroke: "#eef0f3" }, values: (u, vals) => vals.map(clock) },
+        { stroke: "#6b7280", grid: { stroke: "#eef0f3" }, space: 90, values: (u, vals) => vals.map(clock) },
         { stroke: "#6b7280", grid: { stroke: "#eef0f3" }, size: 60, values: (u, vals) => vals.map(tick(vals)) },
       ],
       legend: { live: false },
