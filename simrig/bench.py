@@ -85,6 +85,8 @@ class BenchOptions:
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
     zenoh_args: list[str] = field(default_factory=list)
+    #: Live dashboard (``telemetry web --http``) address; None: no dashboard.
+    web: str | None = "127.0.0.1:8080"
 
     @property
     def pace(self) -> float:
@@ -208,6 +210,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
                               "--out", str(run_dir / "recording.mcap"), "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
+        **({"web": _python_m("gateway.telemetry", "web", "--rig-id", opts.rig_id, "-e", ep, *zargs,
+                             "--http", opts.web, "--wall-duration", wall_s)} if opts.web else {}),
         # The operator's start (cmd/program), confirmed through state/controller.
         "program": _python_m("controller", "program", "start", "-e", ep, *zargs, "--rig-id", opts.rig_id,
                              "--timeout", f"{ProcessSet.STARTUP_TIMEOUT_S:g}"),
@@ -329,6 +333,9 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--can", choices=("auto", "vcan", "remote"), default=d.can,
                    help="CAN transport: auto (vcan0 if present, else python-can-remote), vcan, remote")
     add_fault_argument(p)
+    p.add_argument("--web", default=d.web, metavar="HOST:PORT",
+                   help=f"live dashboard address (default {d.web}; port 0: any free port)")
+    p.add_argument("--no-web", dest="web", action="store_const", const=None, help="no live dashboard")
     p.add_argument("--warm-start", action="store_true",
                    help="controller warm start: WOB step test inside the limits, ES from the fitted optimum")
     p.add_argument("--formation-guard", action="store_true",
@@ -349,7 +356,8 @@ def bench_command(ns: argparse.Namespace) -> int:
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
-                        warm_start=ns.warm_start, formation_guard=ns.formation_guard, lockstep=ns.lockstep)
+                        warm_start=ns.warm_start, formation_guard=ns.formation_guard, lockstep=ns.lockstep,
+                        web=ns.web)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     if not ns.lockstep and ns.speed is not None and not math.isfinite(ns.speed):
         raise ConfigError("--speed max needs lock-step (drop --no-lockstep)")

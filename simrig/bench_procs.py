@@ -30,7 +30,9 @@ from gateway.contract.payloads import telemetry
 logger = logging.getLogger(__name__)
 
 #: Stop order (reverse of start order).
-STOP_ORDER = ("controller", "recorder", "gateway", "simrig")
+STOP_ORDER = ("controller", "web", "recorder", "gateway", "simrig")
+#: Children whose exit is not a run fault (the dashboard is for people watching, not the run).
+OPTIONAL = ("web",)
 CM_MIN_PER_M_H = 100.0 / 60.0
 
 
@@ -136,6 +138,8 @@ class ProcessSet:
                 rec = self.start("recorder", cmds["recorder"])
                 log_path = self.run_dir / "recorder.log"
                 self._wait_for("recorder", lambda: b"recording rig/" in log_path.read_bytes(), rec)
+                if "web" in cmds:
+                    self._start_web(cmds["web"])
                 ctl = self.start("controller", cmds["controller"])
                 if "program" in cmds:
                     self._operator_start(cmds["program"], ctl)
@@ -147,6 +151,22 @@ class ProcessSet:
             finally:
                 for sub in subs:
                     sub.undeclare()
+
+    def _start_web(self, cmd: list[str]) -> None:
+        """Start the dashboard and print its URL; if it cannot start (port in use, no aiohttp) say
+        so and go on without it."""
+        web = self.start("web", cmd)
+        log_path = self.run_dir / "web.log"
+        try:
+            self._wait_for("dashboard", lambda: b"dashboard of" in log_path.read_bytes(), web)
+        except ConfigError:
+            error = [line for line in log_path.read_text(errors="replace").splitlines() if line.startswith("error:")]
+            self.out.write(f"bench: no dashboard ({error[-1] if error else 'see web.log'})\n")
+            self._signal(web, signal.SIGTERM)
+            return
+        line = next(x for x in log_path.read_text(errors="replace").splitlines() if "dashboard of" in x)
+        self.out.write(f"bench: live dashboard at {line.rpartition(' at ')[2]}\n")
+        self.out.flush()
 
     def _operator_start(self, cmd: list[str], ctl: Child) -> None:
         """Start the program as an operator does: ``controller program start`` (cmd/program)."""
@@ -186,7 +206,7 @@ class ProcessSet:
                     time.sleep(self.after_crash_s)  # record how the gateway reacts (rig time runs on)
                 return faults
             for name, child in self.children.items():
-                if name != "controller" and child.popen.poll() is not None:
+                if name != "controller" and name not in OPTIONAL and child.popen.poll() is not None:
                     faults.append(f"{name} exited unexpectedly with {child.popen.returncode}")
                     return faults
             now = time.monotonic()

@@ -26,7 +26,7 @@ REQUIRED = ("rop_initial_m_h", "rop_final_m_h", "wob0_initial_kg", "wob0_final_k
 
 def _bench(tmp_path: Path, *args: str) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "simrig", "bench", "--out", str(tmp_path / "runs"),
-           "--endpoint", f"tcp/127.0.0.1:{free_port()}", *args]
+           "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--web", "127.0.0.1:0", *args]
     # Bytes, not text: universal newlines would turn the progress line's \r into \n.
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
 
@@ -75,6 +75,7 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
         assert key in summary, key
     assert isinstance(summary["faults"], list)
     assert "\r" in out and "WOB0" in out  # the live progress line
+    assert "bench: live dashboard at http://127.0.0.1:" in out
     assert proc.returncode == (0 if summary["final_phase"] == "done" and not summary["faults"] else 1)
     # 150 s of rig time: tared, tagged and ramped to WOB0 (a loaded machine may add halts; each
     # halt is reported as a fault and the run resumes by re-tagging).
