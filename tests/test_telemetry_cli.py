@@ -111,7 +111,7 @@ def test_record_export_plot_info_in_process(peer, tmp_path: Path, capsys: pytest
     with open(csv_path, newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == stats["keys"][KEYS.meas]["samples"]
-    assert rows[-1]["WOBA"] != "" and rows[-1]["wob0_kg"] == "25.0"
+    assert rows[-1]["WOBA [KDN]"] != "" and rows[-1]["wob0_kg"] == "25.0"
 
     png = tmp_path / "run.png"
     assert main(["plot", str(out), "--png", str(png)]) == 0

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from typing import Any
 
 from gateway.contract.payloads import Measurement, pack
+from gateway.telemetry.cli import main
 from gateway.telemetry.export import MEAS_COLUMNS, export_csv
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
 from gateway.telemetry.tables import AsOfTrack, flatten_controller
@@ -70,16 +72,68 @@ def test_rows_merge_the_latest_controller_state_by_rig_time(tmp_path: Path) -> N
     assert rows[1]["wob_kg"] == "21.0" and rows[1]["state"] == "drilling"
 
 
-def test_wits_header_uses_mnemonics(tmp_path: Path) -> None:
-    src = write(tmp_path / "r.rbrec", [meas(0, 0.0), ctl(0, 0.0, rop_m_h=1.0), meas(1, 0.02)])
+def test_wits_export_is_in_wits_units_with_the_unit_in_the_header(tmp_path: Path) -> None:
+    src = write(tmp_path / "r.rbrec", [meas(0, 0.0), ctl(0, 0.0, rop_m_h=1.0, depth_m=0.1234, max_depth_m=0.2),
+                                       meas(1, 0.02)])
     out = tmp_path / "w.csv"
     assert export_csv(src, out, wits=True) == 2
     header = out.read_text().splitlines()[0].split(",")
-    for mnemonic in ("BPOS", "HKLA", "WOBA", "TQA", "RPMA", "ROPA", "MFIA"):
-        assert mnemonic in header
+    for name in ("BPOS [M]", "HKLA [KDN]", "WOBA [KDN]", "TQA [KNM]", "RPMA [RPM]", "ROPA [M/HR]", "MFIA [L/M]",
+                 "DBTM [M]", "DMEA [M]"):
+        assert name in header, name
     assert "wob_kg" not in header and "t" in header
-    rows = read_csv(out)
-    assert rows[1]["WOBA"] == "21.0" and rows[1]["ROPA"] == "1.0"
+    row = read_csv(out)[1]
+    # 21 kg on the bit is 21 * 9.80665 N = 0.0205940 kdaN; 2.1 N.m is 0.0021 kN.m.
+    assert row["WOBA [KDN]"] == "0.02059" and row["HKLA [KDN]"] == "0.13729"
+    assert row["TQA [KNM]"] == "0.0021" and row["RPMA [RPM]"] == "200.0" and row["ROPA [M/HR]"] == "1.0"
+    assert row["DBTM [M]"] == "0.1234" and row["DMEA [M]"] == "0.2"
+
+
+def test_csv_floats_are_rounded_to_their_unit(tmp_path: Path) -> None:
+    m = Measurement(t=0.1 + 0.2, seq=0, wob_kg=-0.7970000000000006, hookload_kg=140.00000000000003,
+                    block_pos_m=0.123456789, hoist_vel_m_s=1.23456789e-4, rpm=199.99999999, torque_nm=2.123456789,
+                    flow_lpm=10.0, on_bottom=True, extra={"torque_filt_nm": -1e-12})
+    src = write(tmp_path / "r.rbrec", [Record("rig/sim0/meas", RecordKind.PUT, 1.0, m.to_payload()),
+                                       ctl(0, 0.0, objective=-1.23456789123, grad_wob=1.234567891e-5)])
+    out = tmp_path / "r.csv"
+    export_csv(src, out)
+    row = read_csv(out)[0]
+    assert (row["t"], row["wob_kg"], row["hookload_kg"], row["block_pos_m"]) == ("0.3", "-0.797", "140.0", "0.12346")
+    assert (row["hoist_vel_m_s"], row["rpm"], row["torque_nm"]) == ("0.000123", "200.0", "2.1235")
+    assert row["torque_filt_nm"] == "0.0"  # no "-0.0"
+    assert row["objective"] == "-1.234568" and row["grad_wob"] == "1.234568e-05"
+
+
+def test_parquet_has_types_units_and_the_as_of_join(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    records = [meas(0, 0.0), ctl(0, 1.0, phase="es", wob0_kg=22.0, reactive_active=True), meas(1, 0.5),
+               meas(2, 1.0), meas(3, 2.0)]
+    src = write(tmp_path / "r.rbrec", records)
+    out = tmp_path / "r.parquet"
+    assert main(["export", str(src), "--out", str(out)]) == 0
+    table = pq.read_table(out)
+    assert table.num_rows == 4
+    schema = table.schema
+    assert schema.field("wob_kg").metadata == {b"unit": b"kg"} and str(schema.field("wob_kg").type) == "double"
+    assert schema.field("block_pos_m").metadata == {b"unit": b"m"}
+    assert schema.field("hoist_vel_m_s").metadata == {b"unit": b"m/s"}
+    assert schema.field("torque_nm").metadata == {b"unit": b"N.m"} and schema.field("rpm").metadata == {b"unit": b"rpm"}
+    assert str(schema.field("seq").type) == "int64" and str(schema.field("on_bottom").type) == "bool"
+    meta = json.loads(schema.metadata[b"rigbus"])
+    assert meta["rig_id"] == "sim0" and meta["units"]["wob0_kg"] == "kg" and "as-of" in meta["join"]
+    cols = table.to_pydict()
+    assert cols["wob0_kg"] == [None, None, 22.0, 22.0]  # as of rig time: not before t = 1.0
+    assert cols["phase"] == [None, None, "es", "es"] and cols["ctl_reactive_active"] == [None, None, True, True]
+    assert cols["wob_kg"] == [20.0, 21.0, 22.0, 23.0]
+
+
+def test_export_errors_are_one_line(tmp_path: Path, capsys) -> None:
+    src = write(tmp_path / "r.rbrec", [meas(0, 0.0)])
+    assert main(["export", str(src), "--out", str(tmp_path / "x.parquet"), "--wits"]) == 1
+    assert main(["export", str(src)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("error:") for line in err)
 
 
 def test_bad_payloads_and_foreign_keys_are_skipped(tmp_path: Path) -> None:

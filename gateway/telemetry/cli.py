@@ -94,10 +94,21 @@ def cmd_record(ns: argparse.Namespace) -> int:
 
 
 def cmd_export(ns: argparse.Namespace) -> int:
-    from gateway.telemetry.export import export_csv
+    out = ns.out or ns.csv
+    fmt = ns.format or ("parquet" if out and out.endswith(".parquet") else "csv")
+    if out is None:
+        raise ConfigError("export needs --out FILE (or --csv FILE)")
+    if fmt == "parquet":
+        if ns.wits:
+            raise ConfigError("--wits is for CSV (Parquet keeps rigbus units in its schema metadata)")
+        from gateway.telemetry.export_parquet import export_parquet
 
-    rows = export_csv(ns.input, ns.csv, wits=ns.wits)
-    print(f"{rows} rows written to {ns.csv}")
+        rows = export_parquet(ns.input, out)
+    else:
+        from gateway.telemetry.export import export_csv
+
+        rows = export_csv(ns.input, out, wits=ns.wits)
+    print(f"{rows} rows written to {out}")
     return 0
 
 
@@ -225,10 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
     p.set_defaults(func=cmd_web)
 
-    p = sub.add_parser("export", help="export a recording to CSV")
+    p = sub.add_parser("export", help="export a recording to CSV or Parquet (one row per meas, controller joined)")
     p.add_argument("input", help="recording file")
-    p.add_argument("--csv", required=True, help="CSV file to write")
-    p.add_argument("--wits", action="store_true", help="WITS mnemonics (BPOS, HKLA, WOBA, ...) in the header")
+    p.add_argument("--format", choices=("csv", "parquet"), default=None,
+                   help="output format (default: parquet if --out ends in .parquet, else csv)")
+    p.add_argument("--out", default=None, help="file to write")
+    p.add_argument("--csv", default=None, help="CSV file to write (same as --format csv --out FILE)")
+    p.add_argument("--wits", action="store_true",
+                   help="CSV in WITS metric units, headed 'MNEMONIC [UNIT]' (WOBA [KDN], TQA [KNM], ...)")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("plot", help="plot a recording to PNG (WOB/WOB0, ROP, objective, gradients, torque)")
