@@ -28,6 +28,7 @@ from controller.es import Sample, WobSeeker
 from controller.estimators import RopKalmanFilter
 from controller.reproduce.lab_blocks import lab_j_optimum_kg
 from controller.warmstart import StepTestConfig, WarmStart
+from gateway.contract.units import CM_MIN_PER_M_H
 from simrig.bitrock import CONCRETE_A
 from simrig.founder import founder_rop
 from simrig.fullscale import ARTICLE1_LAW, ARTICLE1_NOISE, FullScaleConfig, FullScaleRig, SensorNoise
@@ -88,7 +89,6 @@ def run(kind: str, seed: int, noisy: bool, max_s: int) -> tuple[float, float]:
 
 LAB_MU = 0.1  # cm/min per kg (Article 2 Table 1)
 LAB_WOB0 = 15.0
-CM_MIN_PER_M_H = 100.0 / 60.0
 
 
 def lab_true_j(wob_kg: float) -> float:

@@ -19,8 +19,7 @@ Tables mirror the dataclasses below; unknown tables or keys and wrong types rais
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from typing import Any
 from controller.program import DrillingProgram, ProgramConfig, Seeker, SeekerFactory
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.contract.tomlconfig import NumberRule, TomlSchema
 
 
 class SeekerKind(Enum):
@@ -174,97 +174,35 @@ def _check_pair(lo_name: str, lo: float | None, hi_name: str, hi: float | None) 
 
 # --- loading -----------------------------------------------------------------------------------
 #: Fields that may be zero (all other numbers must be > 0).
-_ZERO_OK = {"wob_min_kg", "rpm_min", "ramp_rpm_wob_kg", "settle_s", "pull_off_clearance_m", "tare_settle_s"}
+_NUMBERS = NumberRule.of(zero_ok={"wob_min_kg", "rpm_min", "ramp_rpm_wob_kg", "settle_s", "pull_off_clearance_m",
+                                  "tare_settle_s"})
 
 
 def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    key = name.rsplit(".", 1)[-1]
-    if value < 0 or (value == 0 and key not in _ZERO_OK):
-        raise ConfigError(f"{name} must be > 0, got {value}")
-    return float(value)
+    return _NUMBERS.check(name, value)
 
 
-def _convert(name: str, annotation: str, value: Any) -> Any:
-    """Check one TOML value against a dataclass field's annotation (as a string: postponed)."""
-    if annotation == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name} must be true or false, got {value!r}")
-        return value
-    if annotation == "int":
-        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        return value
-    if annotation in ("float", "float | None"):
-        return _number(name, value)
-    if annotation in ("str", "str | None"):
-        if not isinstance(value, str):
-            raise ConfigError(f"{name} must be a string, got {value!r}")
-        return value
-    if annotation == "list[str]":
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{name} must be a list of strings, got {value!r}")
-        return list(value)
-    if annotation == "SeekerKind | None":
-        try:
-            return SeekerKind(value)
-        except ValueError:
-            raise ConfigError(f"{name} must be one of {', '.join(k.value for k in SeekerKind)}, "
-                              f"got {value!r}") from None
-    if annotation == "dict[str, float]":
-        if not isinstance(value, dict):
-            raise ConfigError(f"{name} must be a table, got {type(value).__name__}")
-        out: dict[str, float] = {}
-        for k, v in value.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"{name}.{k} must be a finite number, got {v!r}")
-            out[k] = float(v)
-        return out
-    raise ConfigError(f"{name}: unsupported field type {annotation}")  # a bug in this module
+def _seeker_kind(name: str, value: Any) -> SeekerKind:
+    try:
+        return SeekerKind(value)
+    except ValueError:
+        raise ConfigError(f"{name} must be one of {', '.join(k.value for k in SeekerKind)}, got {value!r}") from None
 
 
-def _section(name: str, cls: type, table: Any) -> Any:
-    if not isinstance(table, dict):
-        raise ConfigError(f"[{name}] must be a table, got {type(table).__name__}")
-    annotations = {f.name: str(f.type) for f in fields(cls)}
-    unknown = sorted(set(table) - set(annotations))
-    if unknown:
-        raise ConfigError(f"unknown key(s) in [{name}]: {', '.join(unknown)} "
-                          f"(known: {', '.join(sorted(annotations))})")
-    return cls(**{k: _convert(f"{name}.{k}", annotations[k], v) for k, v in table.items()})
-
-
-_SECTIONS: dict[str, type] = {
-    "seeker": SeekerSettings,
-    "program": ProgramConfig,
-    "zenoh": ZenohSettings,
-    "loop": LoopSettings,
-}
+#: The controller TOML: one table per settings class (the shared strict loader of the contract).
+SCHEMA = TomlSchema("controller config", {"seeker": SeekerSettings, "program": ProgramConfig,
+                                          "zenoh": ZenohSettings, "loop": LoopSettings},
+                    numbers=_NUMBERS, converters={"SeekerKind | None": _seeker_kind})
 
 
 def config_from_dict(data: dict[str, Any]) -> ControllerConfig:
     """Build a :class:`ControllerConfig` from a parsed TOML document (strict)."""
-    unknown = sorted(set(data) - set(_SECTIONS) - {"rig_id"})
-    if unknown:
-        raise ConfigError(f"unknown top-level key(s): {', '.join(unknown)} "
-                          f"(known: rig_id, {', '.join(_SECTIONS)})")
-    kwargs: dict[str, Any] = {n: _section(n, c, data[n]) for n, c in _SECTIONS.items() if n in data}
-    if "rig_id" in data:
-        kwargs["rig_id"] = data["rig_id"]
-    return ControllerConfig(**kwargs)
+    return ControllerConfig(**SCHEMA.from_dict(data))
 
 
 def load_config(path: str | Path) -> ControllerConfig:
     """Read and validate a controller TOML file."""
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as e:
-        raise ConfigError(f"cannot read controller config {path}: {e}") from e
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"controller config {path} is not valid TOML: {e}") from e
-    return config_from_dict(data)
+    return ControllerConfig(**SCHEMA.load(path))
 
 
 # --- building the seeker and the program -------------------------------------------------------

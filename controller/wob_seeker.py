@@ -33,13 +33,12 @@ from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.seeker_checks import DtMonitor, require_positive, window_samples
 from gateway.contract.errors import ConfigError
+from gateway.contract.units import CM_MIN_PER_M_H
 
 logger = logging.getLogger(__name__)
 
 _WOB, _T, _J = 0, 1, 2
 
-#: cm/min per m/h (the lab tunes mu in cm/min/kg).
-CM_MIN_PER_M_H = 100.0 / 60.0
 
 
 @dataclass(frozen=True)

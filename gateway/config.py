@@ -9,14 +9,13 @@ back to a default. ``deploy/rig/gateway.toml`` documents every key.
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
+from gateway.contract.tomlconfig import NumberRule, TomlSchema
 from gateway.lockstep import LockstepConfig
 
 
@@ -163,47 +162,18 @@ _SECTIONS: dict[str, type] = {
     "publish": PublishConfig,
     "lockstep": LockstepConfig,
 }
-#: Fields that may be zero or negative (all others must be finite and > 0).
-_SIGNED_OK = {"travel_min_m", "kd_m_per_kg", "ki_m_s2_per_kg", "tare_kg", "flow_lpm", "meas_history_s"}
-
-
-def _section(name: str, cls: type, table: Any) -> Any:
-    if not isinstance(table, dict):
-        raise ConfigError(f"[{name}] must be a table, got {type(table).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"unknown key(s) in [{name}]: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-    values: dict[str, float] = {}
-    for key, value in table.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{name}.{key} must be a finite number, got {value!r}")
-        if key not in _SIGNED_OK and value <= 0:
-            raise ConfigError(f"{name}.{key} must be > 0, got {value}")
-        if key in _SIGNED_OK - {"travel_min_m", "tare_kg"} and value < 0:
-            raise ConfigError(f"{name}.{key} must be >= 0, got {value}")
-        values[key] = float(value)
-    return cls(**values)
+#: Fields that may be zero, or of any sign (all other numbers must be finite and > 0).
+_NUMBERS = NumberRule.of(zero_ok={"kd_m_per_kg", "ki_m_s2_per_kg", "flow_lpm", "meas_history_s"},
+                         signed_ok={"travel_min_m", "tare_kg"})
+#: The gateway TOML: one table per dataclass (the shared strict loader of the contract).
+SCHEMA = TomlSchema("gateway config", _SECTIONS, numbers=_NUMBERS)
 
 
 def config_from_dict(data: dict[str, Any]) -> GatewayConfig:
     """Build a :class:`GatewayConfig` from a parsed TOML document (strict)."""
-    unknown = sorted(set(data) - set(_SECTIONS) - {"rig_id"})
-    if unknown:
-        raise ConfigError(f"unknown top-level key(s): {', '.join(unknown)}")
-    kwargs: dict[str, Any] = {name: _section(name, cls, data[name]) for name, cls in _SECTIONS.items() if name in data}
-    if "rig_id" in data:
-        kwargs["rig_id"] = data["rig_id"]
-    return GatewayConfig(**kwargs)
+    return GatewayConfig(**SCHEMA.from_dict(data))
 
 
 def load_config(path: str | Path) -> GatewayConfig:
     """Read and validate a gateway TOML config file."""
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as e:
-        raise ConfigError(f"cannot read gateway config {path}: {e}") from e
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"gateway config {path} is not valid TOML: {e}") from e
-    return config_from_dict(data)
+    return GatewayConfig(**SCHEMA.load(path))

@@ -26,6 +26,7 @@ from gateway.contract.cli_options import make_config
 from gateway.contract.errors import ConfigError, PayloadError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import telemetry
+from gateway.contract.units import CM_MIN_PER_M_H
 
 logger = logging.getLogger(__name__)
 
@@ -33,7 +34,6 @@ logger = logging.getLogger(__name__)
 STOP_ORDER = ("controller", "web", "recorder", "gateway", "simrig")
 #: Children whose exit is not a run fault (the dashboard is for people watching, not the run).
 OPTIONAL = ("web",)
-CM_MIN_PER_M_H = 100.0 / 60.0
 
 
 @dataclass

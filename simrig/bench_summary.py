@@ -24,12 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from gateway.contract.states import GatewayState
+from gateway.contract.units import CM_MIN_PER_M_H
 from simrig.bench_t95 import t95_fields
 
 #: Length of the "final" window at the end of the optimisation, rig seconds.
 FINAL_WINDOW_S = 60.0
-#: cm/min per m/h.
-CM_MIN_PER_M_H = 100.0 / 60.0
 #: Gateway states that are faults when entered.
 STOP_STATES = frozenset({GatewayState.SAFE_STOP, GatewayState.ESTOP, GatewayState.LINK_LOST})
 #: Controller flags (CSV columns) whose rising edges count as constraint events.

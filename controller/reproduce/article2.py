@@ -32,6 +32,7 @@ from controller.reproduce.lab_blocks import EXP4_CONCRETE_B, lab_j_optimum_kg, s
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.contract.errors import ConfigError
 from gateway.contract.payloads import HoistMode, Measurement
+from gateway.contract.units import CM_MIN_PER_M_H
 from simrig.offline import LabSample, OfflineLabConfig, OfflineLabRig
 from simrig.plant import LabRigConfig
 
@@ -41,8 +42,6 @@ COLUMNS = (
 )  # fmt: skip
 #: CSV/plot rows per second (the rig runs at 50 Hz; every fifth cycle is recorded).
 ROW_HZ = 10
-#: m/h -> cm/min.
-CM_MIN_PER_M_H = 100.0 / 60.0
 
 
 #: CSV code of each program phase (column ``phase``).
