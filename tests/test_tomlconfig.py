@@ -71,6 +71,8 @@ def test_gateway_and_controller_use_it_with_their_own_number_rules() -> None:
     assert isinstance(GATEWAY, TomlSchema) and isinstance(CONTROLLER, TomlSchema)
     assert gateway_config({"limits": {"travel_min_m": -0.1}}).limits.travel_min_m == -0.1  # signed
     assert gateway_config({"pump": {"flow_lpm": 0}}).pump.flow_lpm == 0.0  # zero: the pump never runs
+    # [lockstep]'s module does not postpone annotations: its field types are classes, not strings
+    assert gateway_config({"lockstep": {"reply_timeout_s": 2}}).lockstep.reply_timeout_s == 2.0
     with pytest.raises(ConfigError, match="pump.flow_lpm must be >= 0"):
         gateway_config({"pump": {"flow_lpm": -1}})
     assert controller_config({"seeker": {"wob_min_kg": 0}}).seeker.wob_min_kg == 0.0
