@@ -173,7 +173,8 @@ class BusOpener:
     def check(self) -> None:
         """Raise :class:`LinkError` if the bus was absent or never opened during the run."""
         if self.fatal is not None:
-            raise LinkError(f"{self.fatal} (is the interface up? see deploy/can/)")
+            hint = "" if "install rigbus[" in self.fatal else " (is the interface up? see deploy/can/)"
+            raise LinkError(f"{self.fatal}{hint}")
         if not self.opened:
             raise LinkError(self.last_error or f"CAN bus {self._description} never opened")
 
