@@ -263,7 +263,7 @@ def test_setup_can_dry_run_configures_bitrate_restart_and_queue() -> None:
 def test_can_env_file_matches_the_script_defaults() -> None:
     env = dict(line.split("=", 1) for line in (DEPLOY / "rig" / "can.env").read_text().splitlines()
                if line and not line.startswith("#"))
-    assert env == {"CAN_BITRATE": "1000000", "CAN_RESTART_MS": "100", "CAN_TXQUEUELEN": "128"}
+    assert env == {"CAN_INTERFACE": "can0", "CAN_BITRATE": "1000000", "CAN_RESTART_MS": "100", "CAN_TXQUEUELEN": "128"}
     link = (DEPLOY / "can" / "80-rigbus-can0.link").read_text()
     assert f"TransmitQueueLength={env['CAN_TXQUEUELEN']}" in link
 
@@ -321,16 +321,34 @@ def test_service_units_are_hardened_and_restart(name: str) -> None:
     assert zenoh_config and (DEPLOY / "rig" / "zenoh" / Path(zenoh_config.group(1)).name).exists()
 
 
-def test_gateway_unit_waits_for_the_can_interface() -> None:
+def test_gateway_unit_survives_a_can_unplug_and_names_no_interface() -> None:
+    """A USB-CAN unplug stops only the CAN unit; the interface is named once, in can.env."""
     unit = _unit("rigbus-gateway.service")
-    after = " ".join(unit["Unit.After"])
-    assert "sys-subsystem-net-devices-can0.device" in after and "rigbus-can@can0.service" in after
+    deps = " ".join(unit.get("Unit.Requires", []) + unit.get("Unit.BindsTo", []) + unit.get("Unit.Requisite", []))
+    assert "can" not in deps, "the gateway must not be stopped with the CAN interface"
+    assert "can0" not in (DEPLOY / "systemd" / "rigbus-gateway.service").read_text()
+    assert "-c ${CAN_INTERFACE}" in unit["Service.ExecStart"][0]
+    assert "-/etc/rigbus/can.env" in unit["Service.EnvironmentFile"]
+    assert re.search(r"^CAN_INTERFACE=can0$", (DEPLOY / "rig" / "can.env").read_text(), re.M)
     assert "AF_CAN" in unit["Service.RestrictAddressFamilies"][0]
     # $STATE_DIRECTORY is where the gateway persists its e-stop latch (writable under ProtectSystem=strict).
     assert unit["Service.StateDirectory"] == ["rigbus"]
     can = _unit("rigbus-can@.service")
     assert can["Service.CapabilityBoundingSet"] == ["CAP_NET_ADMIN"]
     assert "setup-can.sh %i" in can["Service.ExecStart"][0]
+    assert can["Unit.BindsTo"] == ["sys-subsystem-net-devices-%i.device"]
+    assert "can0" not in " ".join(_unit("rigbus.target").get("Unit.Wants", []))
+    rule = [line for line in (DEPLOY / "can" / "90-rigbus-can.rules").read_text().splitlines()
+            if line and not line.startswith("#")]
+    assert rule == ['ACTION=="add", SUBSYSTEM=="net", KERNEL=="can[0-9]*", TAG+="systemd", '
+                    'ENV{SYSTEMD_WANTS}+="rigbus-can@%k.service"']
+
+
+def test_setup_can_takes_the_interface_from_can_env() -> None:
+    done = run(["bash", str(DEPLOY / "can" / "setup-can.sh"), "--dry-run"],
+               env={**os.environ, "CAN_INTERFACE": "can7"})
+    assert done.returncode == 0, done.stderr
+    assert "ip link set can7 up" in done.stdout
 
 
 def test_router_unit_uses_notify_and_watchdog() -> None:
@@ -355,9 +373,12 @@ def test_systemd_analyze_verify_finds_only_the_missing_install(tmp_path: Path) -
 def test_install_stages_units_secrets_and_configs(tmp_path: Path) -> None:
     root = tmp_path / "root"
     argv = ["bash", str(DEPLOY / "install.sh"), "--rig-id", "rigI", "--destdir", str(root), "--no-python",
-            "--san", "DNS:rig-edge.test"]
+            "--san", "DNS:rig-edge.test", "--can-interface", "can1"]
     done = run(argv, env={**os.environ, "PYTHON": sys.executable})
     assert done.returncode == 0, done.stderr
+    assert re.search(r"^CAN_INTERFACE=can1$", (root / "etc/rigbus/can.env").read_text(), re.M)
+    rules = root / "etc/udev/rules.d/90-rigbus-can.rules"
+    assert rules.read_text() == (DEPLOY / "can" / "90-rigbus-can.rules").read_text()
     for unit in ("rigbus-router.service", "rigbus-gateway.service", "rigbus-controller.service",
                  "rigbus-can@.service", "rigbus.target"):
         assert (root / "etc/systemd/system" / unit).read_text() == (DEPLOY / "systemd" / unit).read_text()
@@ -380,6 +401,22 @@ def test_install_stages_units_secrets_and_configs(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     assert (root / "etc/rigbus/gateway.env").read_text() == "RIGBUS_GATEWAY_ARGS=edited\n"
     assert (root / "etc/rigbus/tls/controller.key").read_bytes() == before
+
+
+def test_install_states_what_it_needs(tmp_path: Path) -> None:
+    """A missing prerequisite is one error line naming what to install, before anything is written."""
+    fake_bin = tmp_path / "bin"
+    fake_bin.mkdir()
+    for tool in ("bash", "install", "sed", "mktemp", "id", "dirname", "basename"):
+        (fake_bin / tool).symlink_to(shutil.which(tool))
+    root = tmp_path / "root"
+    done = run(["bash", str(DEPLOY / "install.sh"), "--rig-id", "rigI", "--destdir", str(root), "--no-python"],
+               env={"PATH": str(fake_bin), "PYTHON": sys.executable})
+    assert done.returncode == 2 and done.stderr.strip() == "error: openssl is not installed (apt-get install openssl)"
+    assert not root.exists()
+    bad = run(["bash", str(DEPLOY / "install.sh"), "--rig-id", "rigI", "--destdir", str(root), "--no-python",
+               "--can-interface", "can 0; rm"], env={**os.environ, "PYTHON": sys.executable})
+    assert bad.returncode == 2 and bad.stderr.startswith("error: CAN interface name")
 
 
 # --- router: systemd notify protocol -----------------------------------------------------

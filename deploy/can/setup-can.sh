@@ -20,7 +20,7 @@ while [[ $# -gt 0 ]]; do
         *) break ;;
     esac
 done
-iface=${1:-can0}
+iface=${1:-${CAN_INTERFACE:-can0}}
 bitrate=${CAN_BITRATE:-1000000}
 restart_ms=${CAN_RESTART_MS:-100}
 txqueuelen=${CAN_TXQUEUELEN:-128}

@@ -83,6 +83,8 @@ def test_a_partition_loses_no_meas_and_drilling_goes_on(tmp_path: Path) -> None:
         control_router = topo.start("control", "control-router", [
             py, "-m", "gateway.router", "-l", f"tcp/127.0.0.1:{PORT}", "-l", f"tcp/{control_addr}:{PORT}",
             "-e", f"tcp/{rig_addr}:{PORT}"])
+        for router in (rig_router, control_router):
+            assert topo.wait_log(router, "ready", 60), router.log()
         recording = tmp_path / "control.mcap"
         recorder = topo.start("control", "recorder", [
             py, "-m", "gateway.telemetry", "record", "--out", str(recording), "-m", "client",
