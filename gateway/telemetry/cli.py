@@ -184,6 +184,22 @@ def cmd_web(ns: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_wits(ns: argparse.Namespace) -> int:
+    from gateway.telemetry.wits import run_wits
+
+    def ready(address: str) -> None:
+        print(f"WITS-0 feed of rig/{ns.rig_id} on tcp {address}", file=sys.stderr, flush=True)
+
+    with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
+        if ns.wall_duration is not None:
+            timer = threading.Timer(ns.wall_duration, stop.set)
+            timer.daemon = True
+            timer.start()
+        records = run_wits(session, ns.rig_id, ns.wits_listen, stop, period_s=ns.period, ready=ready)
+    print(json.dumps({"records_sent": records}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = CliParser(prog="python -m gateway.telemetry", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -235,6 +251,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
                    help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
     p.set_defaults(func=cmd_web)
+
+    # --listen is the WITS TCP address here (pinned by issue 13); -l stays the Zenoh listen endpoint.
+    p = sub.add_parser("wits", help="WITS-0 ASCII feed (record 01) over TCP for rig displays and mud logging",
+                       conflict_handler="resolve")
+    _add_rig_arguments(p)
+    p.add_argument("--listen", dest="wits_listen", required=True, metavar="HOST:PORT",
+                   help="TCP address WITS clients connect to, e.g. 127.0.0.1:7890 (port 0: any free port)")
+    p.add_argument("--period", type=positive_float, default=1.0, metavar="WALL_S",
+                   help="one record every this many seconds (default 1)")
+    p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
+                   help="stop after this many seconds of wall-clock time (default: on SIGINT/SIGTERM)")
+    p.set_defaults(func=cmd_wits)
 
     p = sub.add_parser("export", help="export a recording to CSV or Parquet (one row per meas, controller joined)")
     p.add_argument("input", help="recording file")
