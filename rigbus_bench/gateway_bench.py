@@ -54,7 +54,9 @@ PACE_S = 0.002
 #: Pause between two rig steps of the CAN->meas measurement, s (rig time at ~2x wall time).
 MEAS_PACE_S = 0.01
 #: Step rates tried for the lossless-rate search, steps/s.
-RATES_STEPS_S = (50, 100, 200, 400, 800, 1600)
+#: The last two offer 9,600 and 12,800 frames/s, past 1 Mbit/s CAN's ~7,400: a loss-free result
+#: there is the gateway's headroom, not the search's cap.
+RATES_STEPS_S = (50, 100, 200, 400, 800, 1600, 2400, 3200)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
