@@ -31,6 +31,7 @@ from simrig.founder import founder_rop
 from simrig.lockstep import DEFAULT_ACK_TIMEOUT_S, LockstepRunner, parse_speed
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
+from simrig.sweep import add_sweep_parser
 
 logger = logging.getLogger(__name__)
 
@@ -96,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_parser(subparsers)
     add_demo_parser(subparsers)
     add_bench_parser(subparsers)
+    add_sweep_parser(subparsers)
     return prepare_parser(parser)
 
 

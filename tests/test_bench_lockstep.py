@@ -47,10 +47,11 @@ def _comparable(summary: dict[str, Any]) -> dict[str, Any]:
 
 @pytest.mark.slow
 def test_two_lockstep_runs_with_the_same_seed_are_identical(tmp_path: Path) -> None:
+    # Both at once: each is a function of its options and seed, whatever the other one costs.
+    procs = [(tmp_path / f"runs{n}", _bench(tmp_path / f"runs{n}", free_port(), "--seed", "3", "--duration", "4"))
+             for n in range(2)]
     runs = []
-    for n in range(2):
-        out = tmp_path / f"runs{n}"
-        proc = _bench(out, free_port(), "--seed", "3", "--duration", "4")
+    for out, proc in procs:
         text = proc.communicate(timeout=110)[0].decode(errors="replace")
         assert "lock-step, speed max" in text
         runs.append(_only_run(out))
@@ -119,3 +120,20 @@ def test_killing_the_controller_in_lockstep_safe_stops_within_the_watchdog_in_ri
     summary = json.loads((run / "summary.json").read_text())
     assert any(f.startswith("gateway SAFE_STOP") for f in summary["faults"]), summary["faults"]
     assert any("controller exited with -9" in f for f in summary["faults"]), summary["faults"]
+
+
+@pytest.mark.slow
+def test_sweep_runs_the_grid_and_writes_table_and_plot(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "simrig", "sweep", "--seed", "1,2", "--duration", "3", "--jobs", "2",
+           "--out", str(tmp_path)]
+    result = subprocess.run(cmd, capture_output=True, timeout=115, check=False)
+    out = result.stdout.decode(errors="replace")
+    assert result.returncode == 0, out[-2000:] + result.stderr.decode(errors="replace")[-2000:]
+    assert "2/2 runs done" in out and "left" in out  # the progress line
+    (sweep,) = (tmp_path / "sweeps").iterdir()
+    with open(sweep / "sweep.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["seed"] for r in rows] == ["1", "2"]
+    assert all(r["final_phase"] == "done" and r["faults"] == "0" and Path(r["run_dir"]).is_dir() for r in rows)
+    assert (sweep / "sweep.md").read_text().startswith("| run | seed | final_phase")
+    assert (sweep / "sweep.png").stat().st_size > 10_000
