@@ -3,7 +3,8 @@
 Two square-wave forms exist. The thesis writes ``A*sgn(sin(2*pi*t/P))``, whose signum is 0 exactly
 at the switching instants; Article 1 Eq. (5) and the reference implementation use half-open
 intervals without zeros: ``+A`` for ``t mod P in [0, P/2)``, ``-A`` otherwise. The seekers use the
-latter (identical except at isolated instants, and it never commands a zero-dither sample).
+latter by default (identical except at isolated instants, and it never commands a zero-dither
+sample); ``SquareWave(form="sgn_sin")`` gives the thesis' form.
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ def sgn_sin_square(t_s: float, period_s: float) -> float:
     return math.copysign(1.0, value)
 
 
+#: The two square-wave forms :class:`SquareWave` can produce.
+SQUARE_FORMS = ("half_open", "sgn_sin")
+
+
 @dataclass(frozen=True)
 class SquareWave:
     """Square wave ``d(t, A, P)`` of Article 1 Eq. (5): ``+A`` on ``[nP, (n+1/2)P)``, ``-A`` on the rest.
@@ -36,6 +41,8 @@ class SquareWave:
 
     amplitude: float
     period_s: float
+    #: ``"half_open"`` (Article 1 Eq. 5, no zeros) or ``"sgn_sin"`` (Articles 2-3: 0 at the switching instants).
+    form: str = "half_open"
 
     #: Tolerance on the phase, in periods, that absorbs rounding in accumulated time.
     PHASE_TOL = 1e-9
@@ -43,9 +50,15 @@ class SquareWave:
     def __post_init__(self) -> None:
         if not self.period_s > 0.0:
             raise ValueError(f"square wave period must be > 0 s, but got {self.period_s!r}")
+        if self.form not in SQUARE_FORMS:
+            raise ValueError(f"square wave form must be one of {', '.join(SQUARE_FORMS)}, but got {self.form!r}")
 
     def sign(self, t_s: float) -> int:
-        """+1 or -1: the unit square wave at ``t_s``."""
+        """+1 or -1 (or 0 at a switching instant of the ``sgn_sin`` form): the unit square wave at ``t_s``."""
+        if self.form == "sgn_sin":
+            raw = (t_s / self.period_s) % 1.0
+            if min(raw, 1.0 - raw) < self.PHASE_TOL or abs(raw - 0.5) < self.PHASE_TOL:
+                return 0
         phase = (t_s / self.period_s + self.PHASE_TOL) % 1.0
         return 1 if phase < 0.5 else -1
 

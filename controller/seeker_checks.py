@@ -19,6 +19,12 @@ def require_positive(owner: str, config: object, names: Iterable[str]) -> None:
             raise ConfigError(f'Expected {owner} "{name}" to be a finite value > 0, but got {value!r}.')
 
 
+def require_window_periods(owner: str, n: object) -> None:
+    """Raise :class:`ConfigError` unless ``n`` (the least-squares window in periods) is an integer >= 1."""
+    if isinstance(n, bool) or not isinstance(n, (int, float)) or not float(n).is_integer() or n < 1:
+        raise ConfigError(f'Expected {owner} "window_periods" to be an integer >= 1, but got {n!r}.')
+
+
 #: Fewest samples a least-squares window may hold (one excitation period must show both levels).
 MIN_WINDOW_SAMPLES = 4
 

@@ -41,7 +41,7 @@ from controller.lsq import SlidingMoments
 from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
-from controller.seeker_checks import DtMonitor, require_positive, window_samples
+from controller.seeker_checks import DtMonitor, require_positive, require_window_periods, window_samples
 from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -84,6 +84,12 @@ class WobRpmSeekerConfig:
     reference: bool = False
     #: Formation-change guard (controller.formation_guard); None = off (the articles' behaviour).
     formation_guard: GuardConfig | None = None
+    #: Least-squares window in WOB periods (n >= 1).
+    window_periods: int = 1
+    #: Square waves: "half_open" (reference, no zeros) or "sgn_sin" (Article 3 Eq. 8 as written).
+    square_wave: str = "half_open"
+    #: Predictive gate blocks WOB changes in both directions (Article 3 Eq. 16 as in the reference).
+    gate_both_directions: bool = False
 
     def __post_init__(self) -> None:
         require_positive(
@@ -91,12 +97,13 @@ class WobRpmSeekerConfig:
             self,
             ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"),
         )
+        require_window_periods("WobRpmSeeker", self.window_periods)
         window_samples("WOB period", self.period_wob_s, self.dt_s)
 
     @property
     def window_samples(self) -> int:
-        """Least-squares window length: one WOB period, ``P_wob/dt`` samples."""
-        return window_samples("WOB period", self.period_wob_s, self.dt_s)
+        """Least-squares window length: ``window_periods`` WOB periods, ``n*P_wob/dt`` samples."""
+        return int(self.window_periods) * window_samples("WOB period", self.period_wob_s, self.dt_s)
 
 
 class WobRpmSeeker:
@@ -109,13 +116,16 @@ class WobRpmSeeker:
         self.config = config
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
         self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
-        self._sq_wob = SquareWave(config.amplitude_wob_kg, config.period_wob_s)
-        self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s)
+        try:
+            self._sq_wob = SquareWave(config.amplitude_wob_kg, config.period_wob_s, config.square_wave)
+            self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s, config.square_wave)
+        except ValueError as e:
+            raise ConfigError(str(e)) from e
         self._gate = PredictiveGate(
             config.torque_limit_nm,
             config.amplitude_wob_kg,
             config.safety_factor,
-            only_increases=not config.reference,
+            only_increases=not (config.reference or config.gate_both_directions),
             strict=config.reference,
         )
         self.reset()
@@ -130,7 +140,8 @@ class WobRpmSeeker:
         Keyword overrides are :class:`WobRpmSeekerConfig` fields, e.g. ``torque_limit_nm=10000``,
         ``rop_limit_m_h=20``, ``limits=AprioriLimits(wob_max_kg=20000)``.
         """
-        base = WobRpmSeekerConfig(wob0_kg=wob0, rpm0=rpm0)
+        # Article 3 Eq. 16: the predictive gate stops WOB adaptation in both directions.
+        base = WobRpmSeekerConfig(wob0_kg=wob0, rpm0=rpm0, gate_both_directions=True)
         if reference:
             base = replace(base, reference=True, reactive_reset=ReactiveReset.NEVER, freeze_rpm_on_reactive=True)
         try:

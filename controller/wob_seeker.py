@@ -31,7 +31,7 @@ from controller.formation_guard import FormationGuard, GuardConfig, prediction_r
 from controller.lsq import SlidingMoments
 from controller.objectives import rop_minus_mu_wob
 from controller.sample import Sample, SeekerState, Setpoint
-from controller.seeker_checks import DtMonitor, require_positive, window_samples
+from controller.seeker_checks import DtMonitor, require_positive, require_window_periods, window_samples
 from gateway.contract.errors import ConfigError
 from gateway.contract.units import CM_MIN_PER_M_H
 
@@ -67,15 +67,26 @@ class WobSeekerConfig:
     limits: AprioriLimits = field(default_factory=AprioriLimits)
     #: Formation-change guard (controller.formation_guard); None = off (the articles' behaviour).
     formation_guard: GuardConfig | None = None
+    #: Least-squares window in excitation periods (n >= 1; Articles 2-3 discuss longer windows).
+    window_periods: int = 1
+    #: Square wave: "half_open" (Article 1 Eq. 5) or "sgn_sin" (Articles 2-3, zeros at the switches).
+    square_wave: str = "half_open"
+    #: Predictive gate blocks WOB changes in both directions (Article 1 Eq. 11) instead of only
+    #: increases (Article 2 Eq. 11, the default).
+    gate_both_directions: bool = False
+    #: Reactive form of Article 1: lambda is an offset on the setpoint (``WOB_SP = WOB_0 + d -
+    #: lambda``, lambda = Kp*e + Ki*Psi*dt held while Psi is), not subtracted from WOB_0 every step.
+    reactive_offset: bool = False
 
     def __post_init__(self) -> None:
         require_positive("WobSeeker", self, ("period_s", "dt_s"))
+        require_window_periods("WobSeeker", self.window_periods)
         window_samples("excitation period", self.period_s, self.dt_s)
 
     @property
     def window_samples(self) -> int:
-        """Least-squares window length: one excitation period, ``P/dt`` samples."""
-        return window_samples("excitation period", self.period_s, self.dt_s)
+        """Least-squares window length: ``window_periods`` excitation periods, ``n*P/dt`` samples."""
+        return int(self.window_periods) * window_samples("excitation period", self.period_s, self.dt_s)
 
 
 class WobSeeker:
@@ -87,8 +98,12 @@ class WobSeeker:
     def __init__(self, config: WobSeekerConfig) -> None:
         self.config = config
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
-        self._sq = SquareWave(config.amplitude_kg, config.period_s)
-        self._gate = PredictiveGate(config.torque_limit_nm, config.amplitude_kg, config.safety_factor)
+        try:
+            self._sq = SquareWave(config.amplitude_kg, config.period_s, config.square_wave)
+        except ValueError as e:
+            raise ConfigError(str(e)) from e
+        self._gate = PredictiveGate(config.torque_limit_nm, config.amplitude_kg, config.safety_factor,
+                                    only_increases=not config.gate_both_directions)
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
@@ -129,11 +144,13 @@ class WobSeeker:
         """Article 1 Table 1 (OpenLab 8 1/2 in): A = 200 kg, P = 240 s, mu = 0.005 m/h/kg, dt = 1 s.
 
         gamma = 400 kg^2*h/m/s (Sims 1-2) or 250 with ``noisy=True`` (Sims 3-4); K_P 0.5, K_I 0.25,
-        SF 3, 5 s torque average; the integral is never reset (Eq. 13).
+        SF 3, 5 s torque average; the integral is never reset (Eq. 13), lambda is an offset on the
+        setpoint (Eq. 14-15) and the predictive gate stops adaptation in both directions (Eq. 11).
         """
         base = WobSeekerConfig(
             wob0_kg=wob0, rpm=150.0, amplitude_kg=200.0, period_s=240.0, mu=0.005,
             gain=250.0 if noisy else 400.0, dt_s=1.0, reactive_reset=ReactiveReset.NEVER,
+            gate_both_directions=True, reactive_offset=True,
         )  # fmt: skip
         return cls._preset(base, overrides)
 
@@ -210,9 +227,16 @@ class WobSeeker:
         limited = c.limits.allow_wob(self.wob0, c.amplitude_kg, delta)
         apriori = limited != delta
         delta = limited
-        self.wob0 = c.limits.clamp_wob(self.wob0 + delta - lam)
         d = self._sq(self._tau_s)
-        wob_sp = c.limits.clamp_wob(self.wob0 + d)
+        if c.reactive_offset:
+            # Article 1: the penalty is an offset; its integral part stays as long as Psi does.
+            r = self._reactive
+            lam = r.kp_kg_per_nm * r.error_nm + r.ki_kg_per_nm_s * r.psi_nm * dt
+            self.wob0 = c.limits.clamp_wob(self.wob0 + delta)
+            wob_sp = c.limits.clamp_wob(self.wob0 + d - lam)
+        else:
+            self.wob0 = c.limits.clamp_wob(self.wob0 + delta - lam)
+            wob_sp = c.limits.clamp_wob(self.wob0 + d)
         self._state = SeekerState(
             steps=self._steps,
             objective=j,
