@@ -31,7 +31,6 @@ from gateway.contract.codec import RigCodec, TxCounter
 from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, StepReply, pack
-from gateway.contract.rxcounter import ResyncingCounterTracker
 from gateway.contract.states import GatewayState
 from gateway.control import ControlCore, CycleResult, DriveCommands
 from gateway.estop_path import EstopPath
@@ -40,6 +39,7 @@ from gateway.latch import EstopLatchFile
 from gateway.lockstep import TIME_RESOLUTION_S, LockstepGate
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
+from gateway.rxstream import LiveStreamTracker
 
 logger = logging.getLogger(__name__)
 #: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).
@@ -82,7 +82,7 @@ class Gateway:
         self.core = ControlCore(cfg, self.health)
         self.core.link_up = False
         self.tx = TxCounter()
-        self.rx = ResyncingCounterTracker()
+        self.rx = LiveStreamTracker({m.frame_id: self.codec.cycle_time_s(m.name) for m in self.codec.database.messages})
         self.bus_description = bus_description
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
         self.latch = EstopLatchFile(latch_path) if latch_path is not None else None
@@ -333,7 +333,7 @@ class Gateway:
             return
         try:
             frame = self.codec.decode_message(msg)
-            self.health.frames_missed += self.rx.check(frame)
+            self.health.frames_missed += self.rx.check(frame, self.core.rig_time_s)
         except FrameError as e:
             name = self.health.count_frame_error(e)
             logger.log(FRAME_LOG_LEVEL, "dropped frame 0x%03X (%s): %s", msg.arbitration_id, name, e)
