@@ -251,6 +251,8 @@ class Gateway:
             if a is CommandKind.RESET and arrival < self._estop_arrival:
                 # Sent before an e-stop that overtook it on the priority path: it must not clear it.
                 self.health.resets_refused["before_estop"] += 1
+                self.health.commands_rejected["before_estop"] += 1
+                self.health.commands_rejected_by_key[str(a)] += 1
                 logger.warning("cmd/reset ignored: it was sent before the e-stop now latched")
                 return
             self._handle_command(a, data)

@@ -44,6 +44,7 @@ class EstopPath:
         self._active: EstopEvent | None = None
         self._other: deque[EstopEvent] = deque()
         self.dropped = 0
+        self.superseded = 0  # active e-stops replaced by a newer one before the control thread took them
         self.posted_active = 0
 
     def post(self, arrival: int, data: bytes) -> bool:
@@ -55,6 +56,8 @@ class EstopPath:
         event = EstopEvent(arrival, data, active)
         with self._lock:
             if active:
+                if self._active is not None:
+                    self.superseded += 1
                 self._active = event
                 self.posted_active += 1
             elif len(self._other) < self.QUEUE_SIZE:

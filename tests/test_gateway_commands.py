@@ -156,8 +156,27 @@ def test_fuzzed_maps_never_crash_and_accepted_ones_are_in_limits(kind: CommandKi
         assert 0.0 <= cmd.rpm <= LIMITS.max_rpm and math.isfinite(cmd.rpm)
 
 
+COMMAND_TYPES = {CommandKind.HOIST: HoistCommand, CommandKind.TOPDRIVE: TopdriveCommand,
+                 CommandKind.ESTOP: EstopCommand, CommandKind.RESET: ResetCommand}
+
+
+def _is_msgpack_map(data: bytes) -> bool:
+    try:
+        return isinstance(msgpack.unpackb(data, raw=False, strict_map_key=False), dict)
+    except Exception:  # any msgpack error, trailing bytes, unhashable keys...
+        return False
+
+
 @settings(max_examples=300, deadline=None)
-@given(kind=st.sampled_from(list(CommandKind)), data=st.binary(max_size=64))
+@given(kind=st.sampled_from(list(CommandKind)), data=st.one_of(
+    st.binary(max_size=64),
+    st.binary(max_size=12).map(lambda b: b"\x83" + b),  # starts like a 3-entry map: deeper into the parser
+))
 def test_fuzzed_bytes_never_crash(kind: CommandKind, data: bytes) -> None:
+    """Random bytes: never an exception; bytes that are not a msgpack map are *malformed* (with no
+    command and a message); whatever is not malformed parsed to a command of the key's own type."""
     v = gate().check(kind, data, now_s=0.0)
-    assert v.accepted or v.reason is not None
+    if not _is_msgpack_map(data):
+        assert v.reason is RejectReason.MALFORMED and v.command is None and v.message, v
+    if v.reason is not RejectReason.MALFORMED:
+        assert isinstance(v.command, COMMAND_TYPES[kind]), v

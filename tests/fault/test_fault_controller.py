@@ -8,6 +8,7 @@ resumed controller brings the rig back to drilling without operator action.
 from __future__ import annotations
 
 import signal
+import time
 from collections.abc import Callable
 
 import pytest
@@ -98,11 +99,23 @@ def test_controller_sigstop_while_drilling_then_sigcont(make_rig: Callable[..., 
     wait_until(lambda: rig.telemetry.alive("controller") is False, 5.0, "the hung controller's token to expire")
     stale_before = rig.telemetry.gateway_state().get("counters", {}).get("commands_rejected", {}).get("stale", 0)
     t_cont = rig.telemetry.rig_t()
+    wall_cont = time.monotonic()
     rig.controller.send(signal.SIGCONT)
     m = rig.wait_drilling(timeout_s=60.0)
     # The backlog the controller computed from old measurements was stale, so the gateway must
-    # have moved only on fresh commands: it went through IDLE (seen above) before ACTIVE again.
-    states = rig.telemetry.gateway_states_since(0.0)
+    # have moved only on fresh commands: from SIGCONT until it is ACTIVE again it stays IDLE and
+    # commands no lowering, and every cmd/hoist stamped well before SIGCONT was rejected as stale.
+    tel = rig.telemetry
+    after_cont = tel.meas_between(t_cont)
+    first_active = next(x for x in after_cont if x.state == "ACTIVE")
+    before_active = [x for x in after_cont if x.t < first_active.t]
+    assert before_active and {x.state for x in before_active} == {"IDLE"}, {x.state for x in before_active}
+    assert all(float(x.extra.get("hoist_cmd_m_s", 0.0)) <= 0.0 for x in before_active), "a stale command moved"
+    backlog = [c for c in (HoistCommand.from_payload(p) for w, k, p in tel.commands
+                           if w >= wall_cont and k == rig.keys.cmd_hoist) if c.t < t_cont - 1.0]
+    states = tel.gateway_states_since(0.0)
     stale_after = states[-1].get("counters", {}).get("commands_rejected", {}).get("stale", 0)
+    assert stale_after - stale_before >= len(backlog), (stale_after - stale_before, len(backlog))
     report("controller SIGCONT (resumed)", m.t - t_cont,
-           f"{stale_after - stale_before} stale commands rejected; controller re-tags and drills again")
+           f"{stale_after - stale_before} stale commands rejected ({len(backlog)} stamped before SIGCONT), none "
+           "acted on (IDLE, no lowering until fresh commands); controller re-tags and drills again")

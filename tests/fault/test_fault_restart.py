@@ -107,7 +107,15 @@ def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -
            f"ESTOP held {t_reset - stop.t:.1f} s rig (released too) without motion; cmd/reset -> "
            f"{' -> '.join(dict.fromkeys(after))}, controller resumed ({tel.controller_phase()}), "
            f"max WOB after reset {wob_max:.1f} kg (limit {LIMITS.max_wob_kg:g} + hoist lag {lag_kg:.0f})")
-    assert wall_estop < wall_settled
+    # While held, the gateway was alive and commanding the drives -- disabled -- at its cycle rate
+    # (not silent: a dead gateway would also "enable nothing").
+    assert rig.tap is not None
+    held = [f for f in rig.tap.named("HOIST_CMD", wall_settled) if f.wall_s < wall_reset and f.signals]
+    assert len(held) >= 50 * (t_reset - stop.t - 1.0) * 0.5, f"only {len(held)} HOIST_CMD frames while held"
+    assert all(f.signals["enable"] < 0.5 for f in held)
+    # ... and the first state other than ESTOP came only after the reset was sent
+    left = [w for w, st in tel.gateway_states if w >= wall_estop and st.get("state") != "ESTOP"]
+    assert left and min(left) >= wall_reset, "the gateway left ESTOP before cmd/reset"
 
 
 def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProcesses]) -> None:
@@ -130,3 +138,14 @@ def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProce
            f"new gateway states {sorted(states)}; hoist enabled in {len(enabled)} frames without cmd/reset")
     assert states <= {"ESTOP"}, f"the restarted gateway left the e-stop: {sorted(states)}"
     assert not enabled
+    # The new gateway did start (an absent one would pass the two checks above): it published
+    # ESTOP with the persisted latch as its reason, and it commands the drives, disabled.
+    new_states = tel.gateway_states_since(wall_restart)
+    assert len(new_states) >= 5 and states == {"ESTOP"}
+    assert any("estop:persisted" in s.get("reasons", []) for s in new_states), new_states[-1].get("reasons")
+    assert rig.tap is not None and len(rig.tap.named("HOIST_CMD", wall_restart)) >= 50
+    # It holds the latch until an explicit reset, and then leaves it (so the latch, not a dead
+    # process, is what held the e-stop).
+    for seq in range(100, 103):
+        send_reset(rig, seq)
+    wait_until(lambda: tel.gateway_state().get("state") != "ESTOP", 10.0, "the new gateway to leave ESTOP on reset")

@@ -5,7 +5,10 @@ and deeply nested msgpack, huge payloads, wrong types, NaN/inf and extreme numbe
 well-formed commands with out-of-range setpoints (so the clamps are exercised), and replays of
 earlier payloads. The CAN bus is recorded throughout: every HOIST_CMD / TOPDRIVE_CMD frame must
 be within the configured limits, the gateway must stay alive (process running, state/gateway
-flowing, no traceback in its log) and must have both rejected and clamped commands.
+flowing, no traceback in its log) and must have both rejected and clamped commands. Every payload
+is accounted for (accepted + rejected + dropped and counted = sent; no event dropped at the queue),
+and afterwards the gateway still works: a reset brings it to IDLE, one hold command makes it
+ACTIVE, and its watchdog stops it again within watchdog_s.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from gateway.config import Limits
-from gateway.contract.payloads import pack
+from gateway.contract.payloads import HoistCommand, HoistMode, ResetCommand, pack
 from tests.fault.harness import RigProcesses, report, wait_until
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]
@@ -158,7 +161,7 @@ def test_zenoh_command_garbage_never_reaches_the_bus_out_of_limits(make_rig: Cal
             seq[0] += 1
             payload = encode(fill(content, tel.rig_t(), seq[0]))
         sent.append((key, payload))
-        tel.session.put(keys[key], payload)
+        tel.put(keys[key], payload)  # congestion control BLOCK: nothing is lost before the gateway
         if len(sent) % 200 == 0:  # let the gateway's bounded queue drain now and then
             time.sleep(0.005)
 
@@ -190,7 +193,36 @@ def test_zenoh_command_garbage_never_reaches_the_bus_out_of_limits(make_rig: Cal
     dropped = total(after, "dropped_events") - total(before, "dropped_events")
     assert accepted > 0 and clamped > 0, (accepted, clamped)
     assert rejected >= EXAMPLES // 2, rejected
+    # every payload accounted for: judged, or held back on the e-stop path and counted
+    estop_held = (total(after, "dropped_estop_events") - total(before, "dropped_estop_events")
+                  + total(after, "estop_superseded") - total(before, "estop_superseded"))
+    assert dropped == 0, f"{dropped} events dropped at the gateway's queue"
+    assert accepted + rejected + estop_held == len(sent), (accepted, rejected, estop_held, len(sent))
+    watchdog_s = check_watchdog_after_fuzz(rig)
     report(f"Zenoh garbage: {len(sent)} hypothesis payloads on cmd/* in {fuzz_wall_s:.0f} s", None,
            f"{rejected} rejected, {accepted} accepted ({clamped} clamped), {dropped} dropped at the queue; "
            f"{len(hoist)}+{len(rpm)} drive frames all within limits (|v| <= {max(map(abs, hoist)):.4f} m/s, "
-           f"rpm <= {max(rpm):.1f}); gateway alive; kinds {dict(sorted(kinds.items()))}")
+           f"rpm <= {max(rpm):.1f}); gateway alive, every payload accounted for, watchdog after the fuzz "
+           f"{watchdog_s * 1000:.0f} ms; kinds {dict(sorted(kinds.items()))}")
+
+
+def check_watchdog_after_fuzz(rig: RigProcesses) -> float:
+    """Reset, one hold command (ACTIVE), silence: the watchdog trips; returns its reaction in rig s."""
+    tel = rig.telemetry
+    watchdog_s = 0.5  # tests/fault/harness.py GATEWAY_TOML: the default
+    rig.wait_rig_time(2 * watchdog_s)  # the fuzzed streams are dead: new streams start from seq 1
+    for seq in range(1, 6):
+        tel.put(rig.keys.cmd_reset, ResetCommand(seq, tel.rig_t()).to_payload())
+        rig.wait_rig_time(0.1)
+    wait_until(lambda: tel.gateway_state().get("state") == "IDLE", 20.0, "IDLE after the fuzz and a reset")
+    t_cmd = tel.rig_t()
+    for seq in range(1, 3):  # the first put after a quiet spell can be lost; a repeat is harmless
+        tel.put(rig.keys.cmd_hoist, HoistCommand(HoistMode.HOLD, seq, t_cmd).to_payload())
+    wait_until(lambda: any(m.state == "ACTIVE" for m in tel.meas_between(t_cmd)), 10.0, "ACTIVE on a hold command")
+    wait_until(lambda: any(m.state == "SAFE_STOP" for m in tel.meas_between(t_cmd)), 10.0, "the watchdog")
+    stop = next(m for m in tel.meas_between(t_cmd) if m.state == "SAFE_STOP")
+    reaction_s = stop.t - t_cmd
+    assert reaction_s <= watchdog_s + 0.1, f"watchdog after the fuzz took {reaction_s:.3f} s"
+    assert "watchdog" in tel.gateway_state().get("reasons", []) or any(
+        "watchdog" in s.get("reasons", []) for s in tel.gateway_states_since(0.0)[-50:])
+    return reaction_s
