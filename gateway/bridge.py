@@ -82,7 +82,10 @@ class Gateway:
         self.core = ControlCore(cfg, self.health)
         self.core.link_up = False
         self.tx = TxCounter()
-        self.rx = LiveStreamTracker({m.frame_id: self.codec.cycle_time_s(m.name) for m in self.codec.database.messages})
+        # RIG_CLOCK is the time reference of the counter-rate check, not a subject of it.
+        self.rx = LiveStreamTracker({m.frame_id: self.codec.cycle_time_s(m.name) for m in self.codec.database.messages
+                                     if m.name != "RIG_CLOCK"})
+        self._lost_frames = False  # set by the CAN reader when the queue dropped a frame
         self.bus_description = bus_description
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
         self.latch = EstopLatchFile(latch_path) if latch_path is not None else None
@@ -192,6 +195,8 @@ class Gateway:
             self._events.put_nowait((event, a, b))
         except queue.Full:
             self.dropped_events += 1
+            if event is Event.FRAME:
+                self._lost_frames = True
 
     def _on_can_message(self, msg: can.Message) -> None:
         self._put(Event.FRAME, msg)
@@ -335,6 +340,9 @@ class Gateway:
             return
         try:
             frame = self.codec.decode_message(msg)
+            if self._lost_frames:  # our own queue lost frames: counters jump, rig time may lag
+                self._lost_frames = False
+                self.rx.relax()
             self.health.frames_missed += self.rx.check(frame, self.core.rig_time_s)
         except FrameError as e:
             name = self.health.count_frame_error(e)

@@ -19,7 +19,10 @@ any jump ahead as lost frames. That leaves two holes that :class:`LiveStreamTrac
   a replay injected while the node is alive never re-syncs.
 
 Rig time is the gateway's (``now_s``, from RIG_CLOCK or the bus); without it (None, no clock yet)
-only the plain counter rules apply. Pure: no clock, no I/O.
+only the plain counter rules apply. RIG_CLOCK itself is given no cycle here (it *is* the
+reference: a lost clock frame would otherwise freeze rig time and every budget); a replayed clock
+frame carries an old ``time`` and is the rig-clock checks' business. When the receiver drops
+frames itself (its queue overflowed), :meth:`relax` restarts the budgets. Pure: no clock, no I/O.
 
 Residual limit: a single recorded frame whose counter is exactly the next one (recorded a multiple
 of 256 frames earlier, 5.12 s at 50 Hz) is accepted once, and displaces the live frame with that
@@ -73,6 +76,15 @@ class LiveStreamTracker:
             self._streams.clear()
         else:
             self._streams.pop(frame_id, None)
+
+    def relax(self) -> None:
+        """The receiver itself lost frames (its queue overflowed): restart every rate budget.
+
+        Lost frames make the live counters jump and can hold rig time back (a lost RIG_CLOCK), so
+        the next frame of each stream becomes its new anchor instead of being judged.
+        """
+        for s in self._streams.values():
+            s.anchor_s, s.since_anchor = None, 0
 
     def check(self, frame: DecodedFrame, now_s: float | None = None) -> int:
         """Frames missed before ``frame`` (at rig time ``now_s``); raises :class:`CounterError` otherwise."""

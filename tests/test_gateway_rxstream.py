@@ -84,3 +84,12 @@ def test_without_rig_time_the_plain_counter_rules_apply() -> None:
     with pytest.raises(CounterError):
         rx.check(frame(4), None)
     assert rx.check(frame(9), None) == 4
+
+
+def test_frames_the_receiver_dropped_itself_restart_the_budget() -> None:
+    rx = tracker()
+    t = live(rx, range(0, 10), 1.0)
+    t_lag = t + CYCLE_S  # its own queue dropped 3 frames and a clock frame: rig time lags behind
+    assert not accepted(rx, 13, t_lag)  # unexplained by rig time ...
+    rx.relax()  # ... but the gateway knows it dropped frames
+    assert accepted(rx, 14, t_lag) and accepted(rx, 15, t_lag + CYCLE_S)
