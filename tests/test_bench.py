@@ -76,13 +76,13 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
     assert isinstance(summary["faults"], list)
     assert "\r" in out and "WOB0" in out  # the live progress line
     assert "bench: live dashboard at http://127.0.0.1:" in out
-    assert proc.returncode == (0 if summary["final_phase"] == "done" and not summary["faults"] else 1)
-    # 150 s of rig time: tared, tagged and ramped to WOB0 (a loaded machine may add halts; each
-    # halt is reported as a fault and the run resumes by re-tagging).
+    # The bench must have succeeded: exit 0, the program done, no fault (a failed bench fails this
+    # test; on a loaded machine re-run once before concluding anything).
+    assert (proc.returncode, summary["final_phase"], summary["faults"]) == (0, "done", []), \
+        (proc.returncode, summary["final_phase"], summary["faults"])
+    # 150 s of rig time: tared, tagged and ramped to WOB0.
     assert {"tag_bottom", "ramp_rpm", "ramp_wob"} <= set(summary["phases_t_s"])
     assert summary["wob0_initial_kg"] == 15.0
-    if summary["final_phase"] != "done":
-        assert summary["faults"]
     if summary["rop_initial_m_h"] is not None:
         assert 1.0 < summary["rop_initial_m_h"] < 3.0  # ~3 cm/min at 15 kg in concrete A
     with open(run / "run.csv", newline="") as f:
