@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import threading
 import time
 from collections.abc import Callable
@@ -104,3 +105,73 @@ def test_monitor_cli_against_a_live_peer(zenoh_config: Callable[..., zenoh.Confi
     assert "gateway: ALIVE" in last and "controller: absent" in last
     assert "meas" in last and "wob_kg=25.5" in last and "state=drilling" in last
     assert "state/gateway" in last and "gaps 0 (0 missed)" in last
+
+
+def rich_text(view: MonitorView, now_s: float) -> tuple[str, str]:
+    """What the coloured monitor shows, as plain text (rich's recording console)."""
+    from rich.console import Console
+
+    from gateway.telemetry.monitor_rich import render
+
+    console = Console(record=True, width=120, file=io.StringIO(), color_system="truecolor")
+    console.print(render(view.snapshot(now_s)))
+    return console.export_text(styles=False, clear=False), console.export_text(styles=True)
+
+
+def test_rich_view_puts_figures_units_trends_and_coloured_states_first() -> None:
+    view = MonitorView("sim0")
+    view.on_liveliness("alive/gateway", True)
+    for seq in range(40):  # 10 s of meas, one trend point per 0.25 s
+        view.on_payload("meas", "A", meas_payload(seq, wob_kg=20.0 + seq % 8), now_s=seq * 0.25)
+    view.on_payload("state/gateway", "G", pack({"t": 1.0, "seq": 0, "state": "ESTOP", "reasons": ["estop:cmd"]}),
+                    now_s=9.8)
+    view.on_payload("state/controller", "C", pack({"t": 1.0, "seq": 0, "phase": "es", "wob0_kg": 24.0,
+                                                   "rop_m_h": 1.8, "torque_limit_nm": 4.5,
+                                                   "reactive_active": True}), now_s=9.8)
+    text, styled = rich_text(view, 9.9)
+    lines = text.splitlines()
+    assert "rig sim0" in lines[0] and "gateway ALIVE" in lines[0]
+    assert "ESTOP" in lines[1] and "estop:cmd" in lines[1] and "ES" in lines[1] and "reactive" in lines[1]
+    wob = next(line for line in lines if line.strip().startswith("WOB "))
+    assert "kg" in wob and any(c in wob for c in "▁▂▃▄▅▆▇█")
+    assert "/ 4.50" in next(line for line in lines if line.strip().startswith("Torque"))
+    assert "m/h" in text and "N·m" in text and "rpm" in text
+    assert "\x1b[" in styled and "41m" in styled  # ESTOP on a red background
+    # Gone quiet: readings go back to "-" and the keys say STALE.
+    text, _ = rich_text(view, 30.0)
+    assert "STALE" in text.splitlines()[1] and "ESTOP" not in text.splitlines()[1]
+    assert next(line for line in text.splitlines() if line.strip().startswith("WOB ")).split()[1] == "-"
+
+
+def test_sparkline_scales_between_min_and_max() -> None:
+    from gateway.telemetry.monitor_rich import sparkline
+
+    assert sparkline([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]) == "▁▂▃▄▅▆▇█"
+    assert sparkline([5.0, 5.0]) == "▄▄" and sparkline([]) == ""
+
+
+def test_rich_monitor_cli_redraws_and_plain_stays_for_logs(zenoh_config: Callable[..., zenoh.Config],
+                                                           zenoh_endpoint: str,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    with zenoh.open(zenoh_config(listen=[zenoh_endpoint])) as peer:
+        pub = peer.declare_publisher(KEYS.meas, encoding=ENCODING)
+        done = threading.Event()
+
+        def publish() -> None:
+            for seq in range(200):
+                if done.wait(0.02):
+                    return
+                pub.put(meas_payload(seq))
+
+        thread = threading.Thread(target=publish, daemon=True)
+        thread.start()
+        try:
+            assert main(["monitor", "--wall-duration", "1.2", "-e", zenoh_endpoint, "--rich"]) == 0
+            rich_out = capsys.readouterr().out
+            assert main(["monitor", "--wall-duration", "0.6", "-e", zenoh_endpoint, "--plain"]) == 0
+            plain_out = capsys.readouterr().out
+        finally:
+            done.set()
+            thread.join(5.0)
+    assert "WOB" in rich_out and "kg" in rich_out and "meas" in rich_out
+    assert "---- " in plain_out and "wob_kg=" in plain_out and "\x1b[" not in plain_out

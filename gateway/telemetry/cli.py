@@ -138,10 +138,18 @@ def cmd_info(ns: argparse.Namespace) -> int:
 def cmd_monitor(ns: argparse.Namespace) -> int:
     from gateway.telemetry.monitor import run_monitor
 
-    ansi = sys.stdout.isatty() if ns.ansi is None else ns.ansi
+    tty = sys.stdout.isatty()
+    ansi = tty if ns.ansi is None else ns.ansi
+    # The coloured view for people at a terminal (or --rich); plain frames for logs and pipes,
+    # or when --plain / --ansi / --no-ansi asks for them.
+    rich = ns.rich or (tty and not ns.plain and ns.ansi is None)
+    if rich:
+        from gateway.telemetry.monitor_rich import require_rich
+
+        require_rich()
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
         run_monitor(session, ns.rig_id, sys.stdout, duration_s=ns.wall_duration, refresh_hz=ns.refresh_hz,
-                    ansi=ansi, stop=stop)
+                    ansi=ansi, stop=stop, rich=rich)
     return 0
 
 
@@ -229,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refresh-hz", type=float, default=4.0, help="redraws per second (default 4)")
     p.add_argument("--ansi", dest="ansi", action="store_true", default=None, help="force ANSI redraw")
     p.add_argument("--no-ansi", dest="ansi", action="store_false", help="plain frames (default when not a tty)")
+    p.add_argument("--plain", action="store_true",
+                   help="plain text frames for logs (default when stdout is not a terminal)")
+    p.add_argument("--rich", action="store_true",
+                   help="the coloured view with units and trends even when stdout is not a terminal "
+                        "(default on a terminal; needs rigbus[monitor])")
     p.set_defaults(func=cmd_monitor)
 
     p = sub.add_parser("replay", help="republish a recording on Zenoh with its original timing (never cmd/*)")

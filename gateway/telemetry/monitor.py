@@ -77,6 +77,15 @@ def _wrap(cells: list[str], indent: str = "  ", width: int = LINE_WIDTH) -> list
     return lines
 
 
+#: Figures with a trend (sparkline): (key suffix, field), in display order.
+TREND_FIELDS = (("meas", "wob_kg"), ("state/controller", "wob0_kg"), ("state/controller", "rop_m_h"),
+                ("meas", "torque_nm"), ("meas", "rpm"), ("meas", "block_pos_m"))
+#: One trend point per this many seconds of arrivals (a 10x bench sends 500 meas/s).
+TREND_STEP_S = 0.25
+#: Points kept per trend (30 s at TREND_STEP_S).
+TREND_POINTS = 120
+
+
 class MonitorView:
     """State of the monitor; feed it samples, render it at any time."""
 
@@ -88,6 +97,8 @@ class MonitorView:
         self.views: dict[str, KeyView] = {}
         self.alive: dict[str, bool | None] = {name: None for name in TOKENS}
         self.tracker = SequenceTracker()
+        self.trends: dict[str, deque[float]] = {f: deque(maxlen=TREND_POINTS) for _, f in TREND_FIELDS}
+        self._trend_s: dict[str, float] = {}
         self._lock = threading.Lock()  # zenoh delivers from its own threads
 
     def on_payload(self, suffix: str, publisher: str, payload: bytes, now_s: float) -> None:
@@ -103,6 +114,12 @@ class MonitorView:
             view.obj, view.last_s = obj, now_s
             view.count += 1
             view.arrivals_s.append(now_s)
+            if now_s - self._trend_s.get(suffix, -1e9) >= TREND_STEP_S:
+                self._trend_s[suffix] = now_s
+                for key, name in TREND_FIELDS:
+                    value = obj.get(name)
+                    if key == suffix and isinstance(value, (int, float)) and not isinstance(value, bool):
+                        self.trends[name].append(float(value))
             try:
                 self.tracker.observe(suffix, publisher, get_seq(obj))
             except PayloadError:
@@ -119,6 +136,20 @@ class MonitorView:
         while arrivals and arrivals[0] <= now_s - self.RATE_WINDOW_S:
             arrivals.popleft()
         return len(arrivals) / self.RATE_WINDOW_S
+
+    def snapshot(self, now_s: float) -> dict[str, Any]:
+        """A consistent copy of what the views show (for :mod:`~gateway.telemetry.monitor_rich`)."""
+        with self._lock:
+            keys = {}
+            for suffix, view in self.views.items():
+                stats = self.tracker.keys.get(suffix)
+                age = now_s - view.last_s if view.count else None
+                keys[suffix] = {"obj": dict(view.obj), "count": view.count, "bad": view.bad, "age_s": age,
+                                "stale": age is None or age > STALE_S, "rate_hz": self.rate_hz(view, now_s),
+                                "gaps": stats.gaps if stats else 0, "missed": stats.missed if stats else 0,
+                                "last_seq": stats.last_seq if stats else None}
+            return {"rig_id": self.keys.rig_id, "keys": keys, "alive": dict(self.alive),
+                    "trends": {name: list(values) for name, values in self.trends.items()}}
 
     def _summary(self) -> str:
         """Gateway state and reasons, controller phase: the line an operator reads first."""
@@ -162,9 +193,19 @@ class MonitorView:
 
 
 def run_monitor(session: zenoh.Session, rig_id: str, out: TextIO, *, duration_s: float | None = None,
-                refresh_hz: float = 4.0, ansi: bool = False, stop: threading.Event | None = None) -> MonitorView:
-    """Subscribe to the rig and redraw ``out`` until ``duration_s`` has passed or ``stop`` is set."""
+                refresh_hz: float = 4.0, ansi: bool = False, stop: threading.Event | None = None,
+                rich: bool = False) -> MonitorView:
+    """Subscribe to the rig and redraw ``out`` until ``duration_s`` has passed or ``stop`` is set.
+
+    ``rich``: the coloured view of :mod:`~gateway.telemetry.monitor_rich`; else plain text frames
+    (``ansi``: redrawn in place).
+    """
     view = MonitorView(rig_id)
+    draw = None
+    if rich:
+        from gateway.telemetry.monitor_rich import RichScreen
+
+        draw = RichScreen(out)
     stop = stop or threading.Event()
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -188,14 +229,19 @@ def run_monitor(session: zenoh.Session, rig_id: str, out: TextIO, *, duration_s:
     try:
         while not stop.is_set():
             now = time.monotonic()
-            frame = view.render(now)
-            out.write(CLEAR + frame if ansi else f"---- {now - start:.1f} s ----\n{frame}")
-            out.flush()
+            if draw is not None:
+                draw.update(view, now)
+            else:
+                frame = view.render(now)
+                out.write(CLEAR + frame if ansi else f"---- {now - start:.1f} s ----\n{frame}")
+                out.flush()
             if duration_s is not None and now - start >= duration_s:
                 break
             wait = period_s if duration_s is None else min(period_s, max(0.0, start + duration_s - now))
             stop.wait(wait)
     finally:
+        if draw is not None:
+            draw.close()
         tokens.undeclare()
         sub.undeclare()
     return view
