@@ -187,3 +187,14 @@ def test_controller_flat_state_columns(tmp_path: Path) -> None:
     assert row["ctl_wob_sp_kg"] == "25.0" and row["ctl_reactive_active"] == "1" and row["ctl_halts"] == "0"
     assert row["wob0_kg"] == "24.0" and row["rop_m_h"] == "" and row["phase"] == "es"
     assert "ctl_seq" not in row and "ctl_wob0_kg" not in row
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path: Path, monkeypatch, capsys) -> None:
+    import sys
+
+    src = write(tmp_path / "r.rbrec", [meas(0, 0.0)])
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # what an install without rigbus[parquet] has
+    monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
+    assert main(["export", str(src), "--out", str(tmp_path / "x.parquet")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "install rigbus[parquet]" in err[0]

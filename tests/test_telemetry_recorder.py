@@ -281,13 +281,14 @@ class CuttableLink:
 @pytest.mark.parametrize("cache", [False, True], ids=["no-cache", "publisher-cache"])
 def test_link_loss_is_reported_or_recovered(tmp_path: Path, port: int, cache: bool) -> None:
     """Without a publisher cache the outage is a seq gap and a zenoh-ext Miss, both exact; with one,
-    the AdvancedSubscriber recovers the lost samples and the recording has no gap at all."""
+    the AdvancedSubscriber recovers the lost samples and the recording (MCAP, the default format)
+    has no gap at all."""
     pub_port = port
     with zenoh.open(make_config(listen=[f"tcp/127.0.0.1:{pub_port}"])) as pub_session:
         link = CuttableLink(pub_port)
         try:
             with zenoh.open(make_config(connect=[f"tcp/127.0.0.1:{link.port}"])) as rec_session, \
-                    Recorder(rec_session, "sim0", tmp_path / "cut.rbrec") as rec:
+                    Recorder(rec_session, "sim0", tmp_path / "cut.mcap") as rec:
                 pub = zenoh.ext.declare_advanced_publisher(
                     pub_session, KEYS.meas, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK,
                     cache=zenoh.ext.CacheConfig(max_samples=100) if cache else None,
@@ -314,7 +315,7 @@ def test_link_loss_is_reported_or_recovered(tmp_path: Path, port: int, cache: bo
         finally:
             link.close()
     meas = rec.stats.keys[KEYS.meas]
-    seqs = [msgpack.unpackb(r.payload)["seq"] for r in read_recording(tmp_path / "cut.rbrec") if r.key == KEYS.meas]
+    seqs = [msgpack.unpackb(r.payload)["seq"] for r in read_recording(tmp_path / "cut.mcap") if r.key == KEYS.meas]
     if cache:
         assert seqs == list(range(15))
         assert (meas.gaps, meas.missed, rec.stats.missed_samples) == (0, 0, 0)
@@ -322,7 +323,7 @@ def test_link_loss_is_reported_or_recovered(tmp_path: Path, port: int, cache: bo
     assert seqs == [0, 1, 2, 3, 4, 12, 13, 14]
     assert (meas.samples, meas.gaps, meas.missed) == (8, 1, 7)
     assert rec.stats.missed_samples == 7 and rec.stats.miss_events == 1
-    misses = [r for r in read_recording(tmp_path / "cut.rbrec") if r.kind is RecordKind.MISS]
+    misses = [r for r in read_recording(tmp_path / "cut.mcap") if r.kind is RecordKind.MISS]
     assert len(misses) == 1 and msgpack.unpackb(misses[0].payload)["nb"] == 7
 
 
