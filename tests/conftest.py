@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import uuid
 from collections.abc import Callable
 
@@ -11,18 +10,12 @@ import zenoh
 from hypothesis import HealthCheck, settings
 
 from gateway.contract.cli_options import make_config
+from tests.support.ports import free_port
 
 # Property tests judge behaviour, not speed: on a loaded 2-core CI machine input generation can be
 # slow, which must not fail a run (the examples and their count stay the same).
 settings.register_profile("rigbus", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("rigbus")
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture

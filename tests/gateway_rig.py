@@ -34,14 +34,7 @@ from gateway.contract.payloads import (
 )
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.support.ports import free_port
 
 
 class Relay:

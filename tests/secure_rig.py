@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
@@ -20,6 +20,7 @@ import zenoh
 
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import HoistCommand, HoistMode, Measurement, pack, telemetry
+from tests.support.procs import Proc
 
 REPO = Path(__file__).resolve().parents[1]
 CERT_SCRIPT = REPO / "deploy" / "tls" / "make-rig-certs.sh"
@@ -48,42 +49,17 @@ def make_secrets(rig_id: str, out_dir: Path) -> Path:
     return out_dir
 
 
-@dataclass
-class RouterProcess:
-    """A ``python -m gateway.router`` subprocess and its captured log."""
-
-    proc: subprocess.Popen[str]
-    log: list[str] = field(default_factory=list)
-    ready: threading.Event = field(default_factory=threading.Event)
-
-    def pump(self) -> None:
-        assert self.proc.stderr is not None
-        for line in self.proc.stderr:
-            self.log.append(line)
-            if " ready, listening on " in line:
-                self.ready.set()
-
-    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 20.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
+#: A router subprocess is a plain :class:`tests.support.procs.Proc` (its log is the router's stderr).
+RouterProcess = Proc
 
 
-def start_router(config_file: Path, *extra: str) -> RouterProcess:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gateway.router", "--zenoh-config", str(config_file), *extra],
-        cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-    )
-    router = RouterProcess(proc)
-    threading.Thread(target=router.pump, daemon=True).start()
-    if not router.ready.wait(ROUTER_START_TIMEOUT_S):
+def start_router(config_file: Path, *extra: str) -> Proc:
+    router = Proc.spawn("router", [sys.executable, "-m", "gateway.router", "--zenoh-config", str(config_file), *extra])
+    try:
+        router.wait_log(" ready, listening on ", ROUTER_START_TIMEOUT_S)
+    except AssertionError:
         router.stop(signal.SIGKILL)
-        pytest.fail("router did not become ready:\n" + "".join(router.log))
+        pytest.fail("router did not become ready:\n" + router.log())
     return router
 
 
@@ -163,49 +139,6 @@ def put_until_received(session: zenoh.Session, key: str, payload: bytes, inbox: 
         if event.wait(0.05):
             return True
     return False
-
-
-@dataclass
-class Proc:
-    """A child process with its output collected by a thread (no pipe can fill up)."""
-
-    name: str
-    proc: subprocess.Popen[str]
-    lines: list[str] = field(default_factory=list)
-
-    @classmethod
-    def start(cls, name: str, argv: list[str]) -> Proc:
-        proc = subprocess.Popen(argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
-        child = cls(name, proc)
-        threading.Thread(target=child._pump, daemon=True).start()
-        return child
-
-    def _pump(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    def wait_for(self, pattern: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if pattern in line:
-                    return line
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"{self.name} never printed {pattern!r}:\n" + "".join(self.lines))
-
-    def stop(self, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
 
 
 class RigWatch:

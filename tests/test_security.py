@@ -322,8 +322,8 @@ def test_router_stops_cleanly_on_signal(secure_rig: SecureRig) -> None:
     for sig in (signal.SIGTERM, signal.SIGINT):
         endpoint = f"tls/127.0.0.1:{free_port()}"
         router = start_router(secure_rig.configs / "router.json5", "--listen", endpoint)
-        assert router.stop(sig) == 0, "".join(router.log)
-        assert any("router stopped" in line for line in router.log)
+        assert router.stop(sig) == 0, router.log()
+        assert any("router stopped" in line for line in router.lines)
 
 
 def test_router_reports_a_bad_config_file(tmp_path: Path) -> None:
@@ -347,12 +347,12 @@ class LiveRig:
 @pytest.fixture(scope="module")
 def live_rig(secure_rig: SecureRig) -> Iterator[LiveRig]:
     """simrig (python-can-remote on 127.0.0.1) + the real gateway with the gateway identity."""
-    simrig = Proc.start("simrig", [sys.executable, "-m", "simrig", "run", "--serve-can", "127.0.0.1:0"])
+    simrig = Proc.spawn("simrig", [sys.executable, "-m", "simrig", "run", "--serve-can", "127.0.0.1:0"])
     gateway: Proc | None = None
     try:
         line = simrig.wait_for("ws://", 20.0)
         url = next(word for word in line.split() if word.startswith("ws://"))
-        gateway = Proc.start("gateway", [
+        gateway = Proc.spawn("gateway", [
             sys.executable, "-m", "gateway", "run", "-v", "-i", "remote", "-c", url,
             "--rig-id", secure_rig.keys.rig_id, "--zenoh-config", str(secure_rig.configs / "gateway.json5"),
         ])
@@ -446,7 +446,7 @@ NOT_STARTED_WINDOW_S = 3.0
 
 def start_controller(rig: SecureRig, identity: str, *extra: str) -> Proc:
     """The real ``python -m controller run`` with ``identity``'s secure config (stopped by the test)."""
-    return Proc.start(f"controller[{identity}]", [
+    return Proc.spawn(f"controller[{identity}]", [
         sys.executable, "-m", "controller", "run", "--rig-id", rig.keys.rig_id,
         "--zenoh-config", str(rig.configs / f"{identity}.json5"), "-e", rig.endpoint,
         "--wall-duration", str(CONTROLLER_MOVE_TIMEOUT_S + 60), *extra,  # a bound even if the test dies
@@ -515,7 +515,7 @@ def test_e2e_real_controller_moves_the_rig_only_with_its_identity(live_rig: Live
         # safe stop lifts off, e.g. when a starved simrig's status frames come late) may move it, up.
         window_s = max(IMPOSTOR_MIN_S, IMPOSTOR_FACTOR * needed_s)
         moved = watch.wait(lambda: watch.block_pos_unlocked() - pos1 > 1e-3, window_s)
-        alive = impostor.proc.poll() is None  # it ran the whole window (it was let in)
+        alive = impostor.alive  # it ran the whole window (it was let in)
     finally:
         impostor.stop(timeout_s=20.0)
     output = "".join(impostor.lines)

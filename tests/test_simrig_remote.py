@@ -39,15 +39,10 @@ from simrig.canserver import parse_host_port, start_can_server
 from simrig.drive import DriveState, HoistFault, TopdriveFault
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
+from tests.support.ports import free_port
 
 TARE_KG = 30.0  # LabRigConfig default, what the client subtracts
 URL_RE = re.compile(r"(ws://127\.0\.0\.1:\d+/)")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def read_line_matching(proc: subprocess.Popen[str], pattern: re.Pattern[str], timeout_s: float = 20.0) -> str:

@@ -17,11 +17,6 @@ caps, and :meth:`RigProcesses.close` always SIGCONTs, SIGTERMs, then SIGKILLs wh
 from __future__ import annotations
 
 import logging
-import os
-import re
-import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -39,6 +34,8 @@ from gateway.contract.codec import RigCodec
 from gateway.contract.errors import FrameError, PayloadError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, Measurement, telemetry
+from tests.support.ports import free_port, loopback
+from tests.support.procs import Proc
 
 logger = logging.getLogger(__name__)
 
@@ -68,17 +65,6 @@ tare_settle_s = 0.5
 
 #: Controller phases in which the bit is on bottom and drilling (controller.program.DRILLING_PHASES).
 DRILLING_PHASES = frozenset({"ramp_wob", "excite", "optimize"})
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def loopback(port: int | None = None) -> str:
-    return f"tcp/127.0.0.1:{port if port is not None else free_port()}"
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.01) -> None:
@@ -118,102 +104,6 @@ def format_table(rows: list[FaultRow]) -> str:
         ms = "-" if r.reaction_ms is None else f"{r.reaction_ms:.0f}"
         lines.append(f"| {r.fault} | {ms} | {r.outcome} |")
     return "\n".join(lines)
-
-
-# --- subprocesses ---------------------------------------------------------------------------------
-class Proc:
-    """One subprocess with its output in a log file."""
-
-    def __init__(self, name: str, argv: list[str], log_dir: Path, split_stdout: bool = False) -> None:
-        self.name = name
-        self.argv = argv
-        tag = uuid.uuid4().hex[:6]
-        self.log_path = log_dir / f"{name}-{tag}.log"
-        #: With ``split_stdout``, stdout goes here (e.g. a JSON result) and only stderr to the log.
-        self.stdout_path = log_dir / f"{name}-{tag}.out" if split_stdout else None
-        self.popen: subprocess.Popen[bytes] | None = None
-        self.paused = False
-
-    def start(self) -> Proc:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        with open(self.log_path, "wb") as log:
-            out = open(self.stdout_path, "wb") if self.stdout_path else None  # noqa: SIM115 - closed below
-            try:
-                self.popen = subprocess.Popen(self.argv, cwd=REPO, stdin=subprocess.DEVNULL, stdout=out or log,
-                                              stderr=subprocess.STDOUT if out is None else log, env=env)
-            finally:
-                if out is not None:
-                    out.close()
-        return self
-
-    def stdout(self) -> str:
-        return self.stdout_path.read_text(errors="replace") if self.stdout_path else self.log()
-
-    @property
-    def pid(self) -> int:
-        assert self.popen is not None
-        return self.popen.pid
-
-    @property
-    def alive(self) -> bool:
-        return self.popen is not None and self.popen.poll() is None
-
-    def log(self) -> str:
-        try:
-            return self.log_path.read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def wait_log(self, pattern: str, timeout_s: float) -> re.Match[str]:
-        """Wait until the log matches ``pattern``; fail (with the log) if the process dies first."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            m = re.search(pattern, self.log())
-            if m:
-                return m
-            if not self.alive:
-                break
-            time.sleep(0.02)
-        raise AssertionError(f"{self.name}: {pattern!r} not in its output within {timeout_s} s:\n{self.log()[-3000:]}")
-
-    def send(self, sig: int) -> None:
-        if self.alive:
-            assert self.popen is not None
-            self.popen.send_signal(sig)
-            self.paused = sig == signal.SIGSTOP or (self.paused and sig != signal.SIGCONT)
-
-    def kill(self) -> None:
-        """SIGKILL and reap."""
-        if self.popen is None:
-            return
-        if self.popen.poll() is None:
-            self.popen.kill()
-        self.popen.wait(10)
-
-    def stop(self, timeout_s: float = 5.0) -> int | None:
-        """SIGCONT (if paused), SIGTERM, then SIGKILL after ``timeout_s``; returns the exit status."""
-        if self.popen is None:
-            return None
-        if self.popen.poll() is None:
-            if self.paused:
-                self.popen.send_signal(signal.SIGCONT)
-            self.popen.terminate()
-            try:
-                self.popen.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait(10)
-        return self.popen.returncode
-
-    def rss_kb(self) -> int:
-        """Resident set size from /proc, kB (0 if gone)."""
-        try:
-            for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-        except OSError:
-            pass
-        return 0
 
 
 def shutdown_bus(bus: can.BusABC) -> None:

@@ -1,1 +1,1 @@
-"""Shared test support: loopback ports (:mod:`.ports`) and subprocesses (:mod:`.procs`)."""
+"""Shared test support: loopback ports (:mod:`.ports`), subprocesses (:mod:`.procs`), namespaces (:mod:`.topology`)."""
