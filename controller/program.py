@@ -32,6 +32,7 @@ import math
 from collections.abc import Callable
 
 from controller.estimators import RopKalmanFilter
+from controller.founder_layer import founder_layer_m_h
 from controller.objectives import bit_area_mm2, mse_mpa
 from controller.program_types import (
     DRILLING_PHASES,
@@ -349,7 +350,8 @@ class DrillingProgram:
         return meas.wob_filt_kg if self.config.use_filtered_wob else meas.wob_kg
 
     def _sample(self, meas: Measurement) -> Sample:
-        return Sample(wob=self._wob_for_seeker(meas), rpm=meas.rpm, torque=meas.torque_nm, rop=self._rop_m_h)
+        rop = founder_layer_m_h(self._rop_m_h) if self.config.founder_layer else self._rop_m_h
+        return Sample(wob=self._wob_for_seeker(meas), rpm=meas.rpm, torque=meas.torque_nm, rop=rop)
 
     def _observe(self, meas: Measurement, dt_s: float) -> None:
         if dt_s > 0.0:

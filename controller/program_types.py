@@ -90,6 +90,9 @@ class ProgramConfig:
     rop_process_noise_m_s2: float = 2e-4
     #: Kalman filter: block position measurement noise, m.
     rop_position_noise_m: float = 2e-4
+    #: Give the seeker the ROP through the thesis' software founder layer (Article 2 Eq. 17,
+    #: controller.founder_layer): the rig drills at the raw ROP, only the optimiser sees the reduced one.
+    founder_layer: bool = False
     #: Bit diameter for MSE, in (lab PDC bit: 2.8 cm).
     bit_diameter_in: float = 2.8 / 2.54
 

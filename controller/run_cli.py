@@ -59,6 +59,8 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="warm start: a WOB step test inside the limits, ES from the fitted optimum (thesis 5.2)")
     p.add_argument("--formation-guard", action="store_true", default=None,
                    help="formation-change guard: drop the window and re-excite when the drilling response steps")
+    p.add_argument("--founder-layer", action="store_true",
+                   help="the seeker sees the ROP through Article 2's software founder layer (Eq. 17)")
     p.add_argument("--target-depth", type=float, default=None, metavar="M",
                    help="stop at this depth below the tag point, m")
     p.add_argument("--wall-duration", type=positive_float, default=None, metavar="WALL_S",
@@ -91,6 +93,8 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
         if not args.target_depth > 0:
             raise ConfigError(f"--target-depth must be > 0 m, got {args.target_depth}")
         cfg.program.target_depth_m = args.target_depth
+    if args.founder_layer:
+        cfg.program.founder_layer = True
     if args.exit_when_done:
         cfg.loop.exit_when_done = True
     if args.max_resumes is not None:

@@ -48,6 +48,8 @@ from simrig.lockstep import parse_speed
 logger = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: ``--founder`` modes (see BenchOptions.founder_mode).
+FOUNDER_MODES = ("physical", "measured")
 #: Speed of a free-running bench when none is given.
 FREE_RUN_SPEED = 10.0
 #: A lock-step bench's wall-time bounds assume at least this speed (it runs 20-40x here).
@@ -62,6 +64,10 @@ class BenchOptions:
 
     formation: str = "A"
     founder: bool = True
+    #: Where the founder layer (Eq. 17) acts when ``founder``: "physical" (the simulated bit drills
+    #: slower) or "measured" (the thesis: the rig drills at the raw ROP, the controller's software
+    #: layer gives the seeker the reduced one).
+    founder_mode: str = "physical"
     torque_limit_nm: float | None = None
     seeker: str = "wob"
     wob0_kg: float = 15.0
@@ -193,6 +199,11 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]
     if opts.torque_limit_nm is not None:
         ctl += ["--torque-limit", str(opts.torque_limit_nm)]
+    physical = opts.founder and opts.founder_mode == "physical"
+    if opts.founder and opts.founder_mode == "measured":
+        ctl += ["--founder-layer"]
+    if opts.founder_mode not in FOUNDER_MODES:
+        raise ConfigError(f"founder mode must be one of {', '.join(FOUNDER_MODES)}, got {opts.founder_mode!r}")
     if opts.warm_start:
         ctl += ["--warm-start"]
     if opts.formation_guard:
@@ -203,7 +214,7 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         ctl += ["--duration", str(opts.duration_s), "--start"]
     cmds = {
         "simrig": _python_m("simrig", "run", *sim_bus, *lockstep, "--speed", pace, "--formation", opts.formation,
-                            "--founder" if opts.founder else "--no-founder", "--seed", str(opts.seed),
+                            "--founder" if physical else "--no-founder", "--seed", str(opts.seed),
                             "--duration", rig_s, *(f"--fault={spec}" for spec in opts.faults)),
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
                              "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s),
@@ -306,8 +317,10 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--formation", choices=("A", "B", "AB"), type=str.upper, default=d.formation,
                    help="rock: concrete A, B, or AB (20 cm A over 40 cm B); default A")
-    p.add_argument("--founder", action=argparse.BooleanOptionalAction, default=d.founder,
-                   help="simulated founder layer (Article 2 Eq. 17), default on")
+    p.add_argument("--founder", nargs="?", const="physical", default="physical", choices=FOUNDER_MODES,
+                   help="founder layer (Article 2 Eq. 17): physical (default; the simulated bit drills slower) or "
+                        "measured (the thesis: the rig drills at the raw ROP, the controller sees the reduced one)")
+    p.add_argument("--no-founder", dest="founder", action="store_const", const="off", help="no founder layer")
     p.add_argument("--torque-limit", type=float, default=None, metavar="NM",
                    help="torque constraint of the seeker, N.m (Article 2 experiment 2: 4.5)")
     p.add_argument("--seeker", choices=("wob", "wob_rpm"), default=d.seeker, help="WOB-only or WOB+RPM seeker")
@@ -352,7 +365,8 @@ def bench_command(ns: argparse.Namespace) -> int:
     if len(ns.listen) > 1:
         raise ConfigError("simrig bench: one -l/--listen endpoint (the gateway's), got " + ", ".join(ns.listen))
     endpoint = ns.listen[0] if ns.listen else DEFAULT_ENDPOINT
-    opts = BenchOptions(formation=ns.formation, founder=ns.founder, torque_limit_nm=ns.torque_limit,
+    opts = BenchOptions(formation=ns.formation, founder=ns.founder != "off",
+                        founder_mode=ns.founder if ns.founder != "off" else "physical", torque_limit_nm=ns.torque_limit,
                         seeker=ns.seeker, wob0_kg=ns.wob0, rpm=ns.rpm, speed=ns.speed, duration_s=ns.duration,
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
