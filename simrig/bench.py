@@ -219,7 +219,7 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
                              "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s),
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
-                              "--out", str(run_dir / "recording.mcap"), "--quiet", "--wall-duration", wall_s),
+                              "--out", str(run_dir / "recording.mcap"), "--cmd", "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
         **({"web": _python_m("gateway.telemetry", "web", "--rig-id", opts.rig_id, "-e", ep, *zargs,
                              "--http", opts.web, "--wall-duration", wall_s)} if opts.web else {}),

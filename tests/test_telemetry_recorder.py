@@ -347,3 +347,21 @@ def test_recorder_in_the_publishers_own_session(zenoh_config, tmp_path: Path) ->
         pub.undeclare()
     assert rec.stats.keys[KEYS.meas].samples == 20 and rec.stats.gaps == 0
     assert {r.source for r in read_recording(path) if r.key == KEYS.meas} == {zid}
+
+
+@pytest.mark.parametrize("record_commands", [False, True], ids=["default", "cmd"])
+def test_commands_are_recorded_only_when_asked(peers, tmp_path: Path, record_commands: bool) -> None:
+    rec_session, pub_session = peers
+    path = tmp_path / "cmd.mcap"
+    with Recorder(rec_session, "sim0", path, RecorderConfig(record_commands=record_commands)) as rec:
+        meas = pub_session.declare_publisher(KEYS.meas, congestion_control=zenoh.CongestionControl.BLOCK)
+        hoist = pub_session.declare_publisher(KEYS.cmd_hoist, congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_matched(meas)
+        wait_matched(hoist)
+        hoist.put(pack({"mode": "hold", "seq": 0, "t": 0.0}))
+        meas.put(meas_payload(0))
+        assert wait_for(lambda: KEYS.meas in rec.stats.keys)
+        meas.undeclare()
+        hoist.undeclare()
+    keys = {r.key for r in read_recording(path) if r.kind is RecordKind.PUT}
+    assert keys == ({KEYS.meas, KEYS.cmd_hoist} if record_commands else {KEYS.meas})

@@ -63,7 +63,8 @@ def cmd_record(ns: argparse.Namespace) -> int:
     if not (ns.append or ns.force) and os.path.exists(ns.out) and os.path.getsize(ns.out) > 0:
         raise ConfigError(f"{ns.out} exists: use --append to continue it or --force to overwrite it")
     config = RecorderConfig(fsync_interval_s=ns.fsync_interval, flush_interval_s=ns.flush_interval,
-                            append=ns.append, advanced=not ns.plain, history_samples=ns.history)
+                            append=ns.append, advanced=not ns.plain, history_samples=ns.history,
+                            record_commands=ns.cmd)
     started = time.monotonic()
     deadline = started + ns.wall_duration if ns.wall_duration is not None else None
     with _stop_on_signals() as stop, zenoh.open(config_from_namespace(ns)) as session:
@@ -223,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-interval", type=float, default=1.0,
                    help="close and write the open MCAP chunk this often, s: what a crash can lose (default 1)")
     p.add_argument("--plain", action="store_true", help="plain subscriber instead of zenoh-ext AdvancedSubscriber")
+    p.add_argument("--cmd", action="store_true", help="record the cmd/* keys too (commands; off by default)")
     p.add_argument("--history", type=int, default=1000, metavar="N",
                    help="samples per key asked from publishers' caches at start, for late publishers and "
                         "after an outage (AdvancedSubscriber; default 1000)")

@@ -93,6 +93,9 @@ class RecorderConfig:
     history_samples: int = 1000
     #: Use zenoh-ext's AdvancedSubscriber (history, miss detection); False: a plain subscriber.
     advanced: bool = True
+    #: Record ``cmd/*`` too (the controller's and operators' commands); off by default: a
+    #: recording is the rig's telemetry, and commands are recorded when asked (``--cmd``).
+    record_commands: bool = False
     #: Query ``config/gateway`` (limits, DBC hash, versions) whenever ``alive/gateway`` appears
     #: and record the reply, so a recording says which gateway configuration produced it.
     query_config: bool = True
@@ -136,6 +139,7 @@ class Recorder:
         self.stats = RecorderStats()
         self.exception: BaseException | None = None
         self._tracker = SequenceTracker(keys=self.stats.keys)
+        self._cmd_prefix = self.keys.root + "/cmd/"
         self._lock = threading.Lock()
         self._writer: RecordingWriter | McapRecordingWriter | None = None
         self._entities: list[Any] = []
@@ -222,6 +226,8 @@ class Recorder:
     # --- callbacks (zenoh threads) --------------------------------------------------------
     def on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        if not self.config.record_commands and key.startswith(self._cmd_prefix):
+            return
         source, source_sn = sample_source(sample)
         payload = sample.payload.to_bytes()
         is_put = sample.kind == zenoh.SampleKind.PUT
