@@ -5,6 +5,7 @@ publisher and on a replay (console clean, WOB reading within 1 s, charts hold da
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import subprocess
@@ -146,11 +147,14 @@ class LiveRig:
                 self.pubs[KEYS.state_gateway].put(gateway_payload(seq // 25, self.gw_state, self.reasons))
 
     def close(self) -> None:
+        if self.done.is_set():
+            return
         self.done.set()
         self.thread.join(5.0)
-        self.token.undeclare()
-        for pub in self.pubs.values():
-            pub.undeclare()
+        with contextlib.suppress(zenoh.ZError):
+            self.token.undeclare()
+            for pub in self.pubs.values():
+                pub.undeclare()
 
 
 async def assert_dashboard_basics(page: Any) -> None:
@@ -164,51 +168,58 @@ async def assert_dashboard_basics(page: Any) -> None:
 @needs_chromium
 def test_dashboard_in_chromium_on_a_live_publisher(zenoh_config, zenoh_endpoint: str, tmp_path: Path) -> None:
     out = artifacts_dir(tmp_path)
-    with zenoh.open(zenoh_config(listen=[zenoh_endpoint])) as session:
-        rig = LiveRig(session)
-        web, url = start_web("-e", zenoh_endpoint)
-        try:
-            async def scenario() -> None:
-                async with Browser.launch(tmp_path / "chromium") as browser:
-                    page = await browser.page()
-                    await page.goto(url)
-                    await page.wait_for("window.rigbus && window.rigbus.state.frames > 0", WAIT_S)
-                    # Nothing published yet: the page says so instead of showing zeros.
-                    assert await page.evaluate("document.getElementById('gw-badge').textContent") == "NO DATA"
-                    assert await page.evaluate("document.getElementById('wob-value').textContent") == "-"
-                    assert "no data" in await page.evaluate("document.getElementById('data-status').textContent")
-                    rig.running.set()
-                    await assert_dashboard_basics(page)
-                    assert await page.evaluate("document.getElementById('gw-badge').textContent") == "ACTIVE"
-                    # A new meas shows in the WOB reading within 1 s.
-                    rig.wob_kg = 77.7
-                    took_s = await page.wait_for("document.getElementById('wob-value').textContent === '77.7'", 5.0)
-                    assert took_s < 1.0, f"WOB reading took {took_s:.2f} s"
-                    rig.wob_kg = 25.0
-                    await asyncio.sleep(1.5)
-                    await page.screenshot(out / "dashboard-live.png")
-                    # E-stop: the gateway badge turns to ESTOP (red) with its reason.
-                    rig.gw_state, rig.reasons, rig.estop = "ESTOP", ["estop:cmd"], True
-                    await page.wait_for("document.getElementById('gw-badge').textContent === 'ESTOP'", 5.0)
-                    assert await page.evaluate("document.getElementById('gw-badge').className") == "badge bad"
-                    assert await page.evaluate("document.getElementById('gw-reasons').textContent") == "estop:cmd"
-                    await page.screenshot(out / "dashboard-estop.png")
-                    # The rig goes silent: "no data", not the last values forever.
-                    rig.running.clear()
-                    await page.wait_for("document.getElementById('data-status').textContent.startsWith('no meas')",
-                                        10.0)
-                    assert await page.evaluate("document.getElementById('wob-value').textContent") == "-"
-                    # And it comes back (a restarted gateway publishes again): readings resume.
-                    rig.gw_state, rig.reasons, rig.estop, rig.wob_kg = "IDLE", [], False, 66.6
-                    rig.running.set()
-                    await page.wait_for("document.getElementById('wob-value').textContent === '66.6'", 5.0)
-                    assert await page.evaluate("document.getElementById('gw-badge').textContent") == "IDLE"
-                    assert page.console_errors == [], page.console_errors
+    session = zenoh.open(zenoh_config(listen=[zenoh_endpoint]))
+    rig = LiveRig(session)
+    web, url = start_web("-e", zenoh_endpoint)
+    try:
+        async def scenario() -> None:
+            nonlocal session, rig
+            async with Browser.launch(tmp_path / "chromium") as browser:
+                page = await browser.page()
+                await page.goto(url)
+                await page.wait_for("window.rigbus && window.rigbus.state.frames > 0", WAIT_S)
+                # Nothing published yet: the page says so instead of showing zeros.
+                assert await page.evaluate("document.getElementById('gw-badge').textContent") == "NO DATA"
+                assert await page.evaluate("document.getElementById('wob-value').textContent") == "-"
+                assert "no data" in await page.evaluate("document.getElementById('data-status').textContent")
+                rig.running.set()
+                await assert_dashboard_basics(page)
+                assert await page.evaluate("document.getElementById('gw-badge').textContent") == "ACTIVE"
+                # A new meas shows in the WOB reading within 1 s.
+                rig.wob_kg = 77.7
+                took_s = await page.wait_for("document.getElementById('wob-value').textContent === '77.7'", 5.0)
+                assert took_s < 1.0, f"WOB reading took {took_s:.2f} s"
+                rig.wob_kg = 25.0
+                await asyncio.sleep(1.5)
+                await page.screenshot(out / "dashboard-live.png")
+                # E-stop: the gateway badge turns to ESTOP (red) with its reason.
+                rig.gw_state, rig.reasons, rig.estop = "ESTOP", ["estop:cmd"], True
+                await page.wait_for("document.getElementById('gw-badge').textContent === 'ESTOP'", 5.0)
+                assert await page.evaluate("document.getElementById('gw-badge').className") == "badge bad"
+                assert await page.evaluate("document.getElementById('gw-reasons').textContent") == "estop:cmd"
+                await page.screenshot(out / "dashboard-estop.png")
+                # The gateway process dies (its Zenoh session closes): "no data", not the last values.
+                rig.close()
+                session.close()
+                await page.wait_for("document.getElementById('data-status').textContent.startsWith('no meas')",
+                                    10.0)
+                assert await page.evaluate("document.getElementById('wob-value').textContent") == "-"
+                # A restarted gateway (new session on the same endpoint, seq and rig time from 0):
+                # the dashboard's session reconnects and the readings resume.
+                session = zenoh.open(zenoh_config(listen=[zenoh_endpoint]))
+                rig = LiveRig(session)
+                rig.gw_state, rig.wob_kg = "IDLE", 66.6
+                rig.running.set()
+                await page.wait_for("document.getElementById('wob-value').textContent === '66.6'", WAIT_S)
+                await page.wait_for("document.getElementById('gw-badge').textContent === 'IDLE'", 5.0)
+                assert "restarted" in await page.evaluate("document.getElementById('restarts').textContent")
+                assert page.console_errors == [], page.console_errors
 
-            asyncio.run(scenario())
-        finally:
-            stop(web)
-            rig.close()
+        asyncio.run(scenario())
+    finally:
+        stop(web)
+        rig.close()
+        session.close()
     assert (out / "dashboard-live.png").read_bytes()[:4] == b"\x89PNG"
 
 
