@@ -108,3 +108,52 @@ def test_duration_flags_say_their_clock() -> None:
         assert wall is None or "wall-clock" in wall, (command, wall)
         seen += (rig is not None) + (wall is not None)
     assert seen >= len(cases)
+
+
+def test_simrig_bench_passes_the_zenoh_options_to_every_child(tmp_path: Path) -> None:
+    from simrig.bench import BenchOptions, commands
+    from simrig.cli import build_parser
+
+    conf = tmp_path / "z.json5"
+    conf.write_text("{}")
+    ns = build_parser().parse_args(["bench", "-m", "client", "-e", "tcp/127.0.0.1:7001", "--zenoh-config",
+                                    str(conf), "--lease-ms", "700", "-l", "tcp/127.0.0.1:7002"])
+    from gateway.contract.cli_options import child_zenoh_args
+
+    zargs = child_zenoh_args(ns)
+    assert zargs == ["-m", "client", "-e", "tcp/127.0.0.1:7001", "--zenoh-config", str(conf.resolve()),
+                     "--lease-ms", "700"]
+    cmds = commands(BenchOptions(endpoint=ns.listen[0], zenoh_args=zargs), tmp_path, can_port=12345)
+    for name, argv in cmds.items():
+        if name == "simrig":  # on CAN only
+            continue
+        joined = " ".join(argv)
+        assert " ".join(zargs) in joined and "tcp/127.0.0.1:7002" in joined, name
+
+
+def test_gateway_duration_counts_rig_time(can_channel: str) -> None:
+    """``gateway run --duration 20`` against a rig at 50x ends after 20 rig s (0.4 s wall), not 20 wall s."""
+    import threading
+    import time
+
+    import can
+
+    from gateway.cli import main
+    from simrig.node import SimRigNode
+    from simrig.plant import LabRig
+
+    stop = threading.Event()
+    bus = can.Bus(interface="virtual", channel=can_channel)
+    node = SimRigNode(bus, LabRig(rng=0), speed=50.0)
+    rig = threading.Thread(target=node.run, kwargs={"duration_s": 600.0, "stop": stop}, daemon=True)
+    rig.start()
+    try:
+        started = time.monotonic()
+        assert main(["run", "-i", "virtual", "-c", can_channel, "--duration", "20", "--wall-duration", "15"]) == 0
+        elapsed_s = time.monotonic() - started
+    finally:
+        stop.set()
+        rig.join(10.0)
+        bus.shutdown()
+    assert node.rig.t_s >= 20.0  # the rig ran at least the 20 s of rig time the gateway waited for
+    assert elapsed_s < 15.0  # ... and the wall-clock bound did not end it
