@@ -13,11 +13,9 @@ Operator start: the program waits in WAIT_START (silent: no command, no tare) un
 calls :meth:`DrillingProgram.start` before the loop runs); ``stop`` finishes the program (pull
 off, stop rotation, DONE) without leaving the process.
 
-Gateway supervision: once started, the program tares only once ``alive/gateway`` is present, a healthy
-``state/gateway`` has arrived and measurements flow. If the token disappears, the gateway
-reports a safe stop / e-stop / fault, its state goes stale, or measurements stop, the program
-halts (no more commands) with the reason; it resumes by re-taring and re-tagging once the
-gateway is healthy again, at most ``MAX_RESUMES`` times.
+Gateway supervision is the pure :class:`~controller.supervision.GatewaySupervisor` (lost/ready,
+resume counting, stale timeouts): this loop only feeds it events with ``time.monotonic()`` and
+applies its verdicts to the program (halt, start, resume at most ``max_resumes`` times).
 
 Lock-step (only when ``meas.lockstep`` is true, i.e. a simulated rig asked for it): every
 measurement is answered on its own, in rig time only - program step, gateway health from
@@ -43,6 +41,7 @@ import zenoh
 from controller.program import SILENT_PHASES, Commands, DrillingProgram, Phase, ProgramStatus
 from controller.program_gate import ProgramGate
 from controller.state_contract import gateway_health, status_payload
+from controller.supervision import Action, GatewaySupervisor, Verdict
 from gateway.contract.errors import PayloadError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import (
@@ -102,6 +101,7 @@ class ControllerLoop:
     def __init__(self, session: zenoh.Session, keys: RigKeys, program: DrillingProgram, *,
                  state_hz: float = 5.0, meas_timeout_s: float = 2.0, tare_timeout_s: float = 3.0,
                  exit_when_done: bool = False, max_resumes: int | None = None,
+                 gateway_state_timeout_s: float | None = None,
                  static_state: dict[str, Any] | None = None, program_gate: ProgramGate | None = None,
                  on_status: Callable[[ProgramStatus], None] | None = None,
                  rig_duration_s: float | None = None) -> None:
@@ -111,23 +111,18 @@ class ControllerLoop:
         self.stats = LoopStats()
         self.stop_event = threading.Event()
         self._state_period_s = 1.0 / state_hz
-        self._meas_timeout_s = meas_timeout_s
         self._tare_timeout_s = tare_timeout_s
         self._exit_when_done = exit_when_done
-        self._max_resumes = self.MAX_RESUMES if max_resumes is None else max_resumes
+        state_timeout_s = self.GATEWAY_STATE_TIMEOUT_S if gateway_state_timeout_s is None else gateway_state_timeout_s
+        self.supervisor = GatewaySupervisor(state_timeout_s=state_timeout_s, meas_timeout_s=meas_timeout_s,
+                                            max_resumes=self.MAX_RESUMES if max_resumes is None else max_resumes)
         self._on_status = on_status
         self._static = dict(static_state or {})
         self.program_gate = program_gate if program_gate is not None else ProgramGate()
         self._events: queue.SimpleQueue[tuple[EventKind, Any]] = queue.SimpleQueue()
-        self._gw_alive = False
-        self._gw_healthy = False
-        self._gw_reason = "waiting for gateway"
-        self._gw_state_wall = 0.0
         self._last_meas: Measurement | None = None
-        self._last_meas_wall = 0.0
         self._cmd_seq = 0
         self._state_seq = 0
-        self._was_unhealthy = True
         self._rig_duration_s = rig_duration_s  # finish this long (rig s) after the first meas
         self._first_meas_t: float | None = None
         self._rig_stop_sent = False
@@ -232,11 +227,11 @@ class ControllerLoop:
             elif kind is EventKind.GATEWAY_STATE:
                 self._handle_gateway_state(data, now)
             elif kind is EventKind.GATEWAY_ALIVE:
-                self._gw_alive = True
                 logger.info("gateway token present")
+                self._apply(self.supervisor.token(True, self.program.phase))
             elif kind is EventKind.GATEWAY_GONE:
-                self._gw_alive = False
-                self._lost("gateway liveliness token gone")
+                logger.info("gateway token gone")
+                self._apply(self.supervisor.token(False, self.program.phase))
             elif kind is EventKind.TARE_REPLY:
                 ok, payload = data
                 self._handle_tare_reply(ok, payload)
@@ -265,7 +260,8 @@ class ControllerLoop:
                 self._reply(meas.t, 0)
             return None
         dt_s = 0.0 if prev is None else min(meas.t - prev.t, self.MAX_DT_S)
-        self._last_meas, self._last_meas_wall = meas, now
+        self._last_meas = meas
+        self.supervisor.measurement(now)
         self.stats.meas += 1
         if self._first_meas_t is None:
             self._first_meas_t = meas.t
@@ -307,14 +303,12 @@ class ControllerLoop:
     def _supervise_lockstep(self, meas: Measurement) -> None:
         """Gateway health from the meas itself: the same rig step gives the same decision every run."""
         healthy, reason = gateway_health({"state": meas.state, "estop": meas.estop})
-        self._gw_alive = True  # it just published this meas
-        if healthy != self._gw_healthy:
+        now = time.monotonic()
+        self._apply(self.supervisor.token(True, self.program.phase))  # it just published this meas
+        if healthy != self.supervisor.healthy:
             logger.info("gateway %s %s (meas t=%.2f)", "healthy" if healthy else "not healthy:", reason, meas.t)
-        self._gw_healthy, self._gw_reason = healthy, reason
-        self._gw_state_wall = time.monotonic()
-        if not healthy:
-            self._lost(reason)
-        self._supervise(self._gw_state_wall)
+        self._apply(self.supervisor.gateway_state(healthy, reason, now, self.program.phase))
+        self._supervise(now)
 
     def _query_tare_now(self) -> None:
         """Lock-step tare: wait for the reply (the gateway answers it while the rig waits for us)."""
@@ -337,13 +331,10 @@ class ControllerLoop:
             return
         if self.lockstep:
             return  # lock-step: health comes from meas.state, in rig time
-        self._gw_state_wall = now
         healthy, reason = gateway_health(state)
-        if healthy != self._gw_healthy:
+        if healthy != self.supervisor.healthy:
             logger.info("gateway %s %s", "healthy" if healthy else "not healthy:", reason)
-        self._gw_healthy, self._gw_reason = healthy, reason
-        if not healthy:
-            self._lost(reason)
+        self._apply(self.supervisor.gateway_state(healthy, reason, now, self.program.phase))
 
     def _handle_program(self, data: bytes) -> None:
         """An operator's ``cmd/program``, judged in the controller's rig time (the newest meas.t)."""
@@ -374,37 +365,24 @@ class ControllerLoop:
         self.program.on_tare_result(accepted, str(reply.get("error", "")) if not accepted else str(reply))
 
     def _supervise(self, now: float) -> None:
-        if self._gw_healthy and now - self._gw_state_wall > self.GATEWAY_STATE_TIMEOUT_S:
-            self._gw_healthy = False
-            self._lost("state/gateway stale")
-        commanding = self.program.phase not in SILENT_PHASES and self.program.phase is not Phase.DONE
-        if commanding and now - self._last_meas_wall > self._meas_timeout_s:
-            self._lost("no measurements")
-        ready = self._gw_alive and self._gw_healthy and self._last_meas is not None \
-            and now - self._last_meas_wall <= self._meas_timeout_s
-        if not ready:
-            return
-        if self.program.phase is Phase.WAIT_GATEWAY:
-            self._was_unhealthy = False
+        self._apply(self.supervisor.tick(now, self.program.phase, self.stop_event.is_set()))
+
+    def _apply(self, verdict: Verdict) -> None:
+        """Carry out a supervision verdict on the program."""
+        if verdict.action is Action.HALT:
+            self.program.halt(verdict.reason)
+        elif verdict.action is Action.START:
             self.program.gateway_ready()
-        elif self.program.phase is Phase.HALTED and self._was_unhealthy and not self.stop_event.is_set():
-            if self.stats.resumes >= self._max_resumes:
-                return
-            self.stats.resumes += 1
-            self._was_unhealthy = False
-            logger.info("gateway healthy again: re-tagging (resume %d)", self.stats.resumes)
+        elif verdict.action is Action.RESUME:
+            self.stats.resumes = self.supervisor.resumes
+            logger.info("%s: re-tagging", verdict.reason)
             self.program.restart_seeker()
             self.program.gateway_ready()
 
     @property
     def gave_up(self) -> bool:
         """Halted with every resume used: the controller will not command again."""
-        return self.program.phase is Phase.HALTED and self.stats.resumes >= self._max_resumes
-
-    def _lost(self, reason: str) -> None:
-        self._was_unhealthy = True
-        if self.program.phase not in SILENT_PHASES and self.program.phase is not Phase.DONE:
-            self.program.halt(reason)
+        return self.supervisor.gave_up(self.program.phase)
 
     def _query_tare(self) -> None:
         self.stats.tare_queries += 1

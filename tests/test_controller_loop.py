@@ -50,8 +50,7 @@ class LoopRig:
         if start:
             self.program.start()  # as ``controller run --start``
         self.loop = ControllerLoop(self.rig.client, self.rig.keys, self.program, state_hz=20.0, meas_timeout_s=2.0,
-                                   **loop_options)
-        self.loop.GATEWAY_STATE_TIMEOUT_S = 1.0
+                                   gateway_state_timeout_s=1.0, **loop_options)
         self.states: list[dict[str, Any]] = []
         self._sub = self.rig.client.declare_subscriber(self.rig.keys.state_controller, self._on_state)
         self.result: ProgramStatus | None = None
