@@ -30,10 +30,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from typing import TypeVar
 
 from controller.estimators import RopKalmanFilter
 from controller.founder_layer import founder_layer_m_h
 from controller.objectives import bit_area_mm2, mse_mpa
+from controller.phase_state import PhaseState, PullOffState, StopRotationState, TagState, TareState, fresh_state
 from controller.program_types import (
     DRILLING_PHASES,
     SILENT,
@@ -55,6 +57,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+_S = TypeVar("_S", TareState, TagState, PullOffState, StopRotationState)
+
 
 class DrillingProgram:
     """``step(meas, dt_s) -> Commands``; see the module docstring for the sequence.
@@ -75,20 +79,16 @@ class DrillingProgram:
         self._phase_t0 = 0.0
         self._t = 0.0
         self._stop_requested = False
-        self._tare_pending = False
-        self._tare_sent_t = 0.0
-        self._tare_tries = 0
-        self._tare_done = False
         self._tared_once = False
+        #: What the current phase remembers (a fresh object per visit, controller.phase_state).
+        self._state: PhaseState = fresh_state(self.status.phase)
+        # Shared by the phases after tagging: where depth counts from (the first tag) and the
+        # filtered WOB off bottom (the level tagging and pull-off judge "loaded" against).
         self._depth_datum_m: float | None = None
-        self._still_since: float | None = None
-        self._lift_start_pos: float | None = None
-        self._baseline_sum = 0.0
-        self._baseline_n = 0
         self._wob_baseline_kg = 0.0
+        # Setpoints ramped across phases.
         self._rpm_cmd = 0.0
         self._wob_cmd = 0.0
-        self._off_bottom_pos: float | None = None
         self._rop_m_h = 0.0
 
     # --- events from the loop ----------------------------------------------------------------
@@ -128,23 +128,23 @@ class DrillingProgram:
         if self.phase in DRILLING_PHASES:
             self._enter(Phase.PULL_OFF, "stop requested")
         elif self.phase in (Phase.TARE, Phase.TAG_BOTTOM):
-            self._still_since = None
             self._enter(Phase.STOP_ROTATION, "stop requested")
         elif self.phase in SILENT_PHASES:
             self._enter(Phase.DONE, "stop requested")
 
     def on_tare_result(self, ok: bool, detail: str = "") -> None:
         """Reply of the tare query the program asked for."""
-        if self.phase is not Phase.TARE or not self._tare_pending:
+        tare = self._state
+        if self.phase is not Phase.TARE or not isinstance(tare, TareState) or not tare.pending:
             return
-        self._tare_pending = False
+        tare.pending = False
         if ok:
-            self._tare_done = self._tared_once = True
+            tare.done = self._tared_once = True
             logger.info("tare done %s", detail)
         else:
-            logger.warning("tare refused (attempt %d): %s", self._tare_tries, detail)
-            self._still_since = None
-            if self._tare_tries >= self.config.tare_attempts:
+            logger.warning("tare refused (attempt %d): %s", tare.tries, detail)
+            tare.still_since_s = None
+            if tare.tries >= self.config.tare_attempts:
                 self.halt(f"tare failed: {detail}")
 
     # --- the step -------------------------------------------------------------------------------
@@ -175,14 +175,9 @@ class DrillingProgram:
     def _start_sequence(self) -> None:
         # Re-tare only if configured: after a halt the gateway's safe stop may leave the bit
         # barely off bottom, and tagging works relative to the off-bottom level anyway.
-        self._tare_done = self._tared_once and not self.config.retare_on_resume
-        self._tare_pending = False
-        self._tare_tries = 0
-        self._still_since = None
-        self._lift_start_pos = None
-        self._off_bottom_pos = None
         self.status.tag_pos_m = None
         self._enter(Phase.TARE, "")
+        self._phase_state(TareState).done = self._tared_once and not self.config.retare_on_resume
 
     def _enter(self, phase: Phase, reason: str) -> None:
         if phase is not self.status.phase:
@@ -190,6 +185,14 @@ class DrillingProgram:
         self.status.phase = phase
         self.status.reason = reason
         self._phase_t0 = self._t
+        self._state = fresh_state(phase)
+
+    def _phase_state(self, kind: type[_S]) -> _S:
+        """The current phase's state object, which must be a ``kind`` (else a bug in this module)."""
+        state = self._state
+        if not isinstance(state, kind):
+            raise RuntimeError(f"phase {self.phase.name} has {type(state).__name__}, not {kind.__name__}")
+        return state
 
     def _elapsed(self) -> float:
         return self._t - self._phase_t0
@@ -201,36 +204,36 @@ class DrillingProgram:
     def _tare(self, meas: Measurement, dt_s: float) -> Commands:
         """Off bottom and standing still, then tare (first start only, unless configured)."""
         cfg = self.config
+        st = self._phase_state(TareState)
         self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
-        if self._lift_start_pos is None:
-            self._lift_start_pos = meas.block_pos_m
-        lifted_m = self._lift_start_pos - meas.block_pos_m
+        if st.lift_start_pos_m is None:
+            st.lift_start_pos_m = meas.block_pos_m
+        lifted_m = st.lift_start_pos_m - meas.block_pos_m
         if self._loaded(meas) and lifted_m < cfg.tare_max_lift_m and not meas.upper_limit:
             # Taring or tagging on bottom would start from real bit load: lift first. The lift
             # is bounded: a load that does not go away when lifting is not bit load (e.g. an
             # untared frame weight).
-            self._still_since = None
+            st.still_since_s = None
             return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
         hold = Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
-        if self._tare_done and self._still_since is not None and self._t - self._still_since >= cfg.tare_settle_s:
-            self._baseline_sum, self._baseline_n = 0.0, 0
+        if st.done and st.still_since_s is not None and self._t - st.still_since_s >= cfg.tare_settle_s:
             self._enter(Phase.TAG_BOTTOM, "")
             return self._tag(meas, dt_s)
-        if self._tare_pending:
-            if self._t - self._tare_sent_t > cfg.tare_timeout_s:
+        if st.pending:
+            if self._t - st.sent_t_s > cfg.tare_timeout_s:
                 self.on_tare_result(False, "no reply")
             return hold
         still = abs(meas.hoist_vel_m_s) < 1e-4 and abs(meas.rpm) < cfg.stopped_rpm
         if not still:
-            self._still_since = None
+            st.still_since_s = None
             return hold
-        if self._still_since is None:
-            self._still_since = self._t
-        if self._t - self._still_since < cfg.tare_settle_s or self._tare_done:
+        if st.still_since_s is None:
+            st.still_since_s = self._t
+        if self._t - st.still_since_s < cfg.tare_settle_s or st.done:
             return hold
-        self._tare_pending = True
-        self._tare_tries += 1
-        self._tare_sent_t = self._t
+        st.pending = True
+        st.tries += 1
+        st.sent_t_s = self._t
         return Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd, tare=True)
 
     def _tag(self, meas: Measurement, dt_s: float) -> Commands:
@@ -240,11 +243,11 @@ class DrillingProgram:
         # an offset. The approach is in WOB mode: the gateway's autodriller lowers (at its
         # max_down speed) and holds a light WOB on contact by itself, so a stalled controller
         # cannot keep pushing the bit into the rock the way a velocity command would.
+        st = self._phase_state(TagState)
         if self._elapsed() < cfg.tag_baseline_s:
-            self._baseline_sum += meas.wob_filt_kg
-            self._baseline_n += 1
+            st.add(meas.wob_filt_kg)
             return Commands(True, HoistMode.HOLD, rpm=0.0)
-        baseline = self._baseline_sum / self._baseline_n if self._baseline_n else 0.0
+        baseline = st.baseline_kg
         if cfg.tag_speed_m_s is not None:
             approach = Commands(True, HoistMode.VELOCITY, velocity_m_s=cfg.tag_speed_m_s, rpm=0.0)
         else:
@@ -310,29 +313,29 @@ class DrillingProgram:
         cfg = self.config
         # Off bottom by the same criterion as tagging (the gateway's on_bottom flag carries any
         # tare offset); above the tag point the bit is off bottom whatever the load cell says.
-        if self._off_bottom_pos is None and meas.wob_filt_kg - self._wob_baseline_kg < cfg.tag_wob_kg:
-            self._off_bottom_pos = meas.block_pos_m
+        st = self._phase_state(PullOffState)
+        if st.off_bottom_pos_m is None and meas.wob_filt_kg - self._wob_baseline_kg < cfg.tag_wob_kg:
+            st.off_bottom_pos_m = meas.block_pos_m
         tag = self.status.tag_pos_m
         above_tag = tag is not None and meas.block_pos_m <= tag - cfg.pull_off_clearance_m
-        if above_tag or (self._off_bottom_pos is not None
-                         and meas.block_pos_m <= self._off_bottom_pos - cfg.pull_off_clearance_m):
-            self._still_since = None
+        if above_tag or (st.off_bottom_pos_m is not None
+                         and meas.block_pos_m <= st.off_bottom_pos_m - cfg.pull_off_clearance_m):
             self._enter(Phase.STOP_ROTATION, self.status.reason)
             return self._stop_rotation(meas, dt_s)
         if meas.upper_limit:
-            self._still_since = None
             self._enter(Phase.STOP_ROTATION, "upper travel limit")
             return self._stop_rotation(meas, dt_s)
         return Commands(True, HoistMode.VELOCITY, velocity_m_s=-cfg.lift_speed_m_s, rpm=self._rpm_cmd)
 
     def _stop_rotation(self, meas: Measurement, dt_s: float) -> Commands:
         cfg = self.config
+        st = self._phase_state(StopRotationState)
         self._rpm_cmd = _ramp(self._rpm_cmd, 0.0, cfg.rpm_ramp_rpm_s * dt_s)
         if self._rpm_cmd != 0.0 or abs(meas.rpm) >= cfg.stopped_rpm:
-            self._still_since = None
-        elif self._still_since is None:
-            self._still_since = self._t
-        elif self._t - self._still_since >= cfg.stopped_confirm_s:
+            st.still_since_s = None
+        elif st.still_since_s is None:
+            st.still_since_s = self._t
+        elif self._t - st.still_since_s >= cfg.stopped_confirm_s:
             self._enter(Phase.DONE, self.status.reason)
         return Commands(True, HoistMode.HOLD, rpm=self._rpm_cmd)
 
