@@ -140,9 +140,12 @@ class ProcessSet:
                 self._wait_for("recorder", lambda: b"recording rig/" in log_path.read_bytes(), rec)
                 if "web" in cmds:
                     self._start_web(cmds["web"])
+                # The operator tool starts alongside the controller (it waits for its state): a
+                # Python start-up on a loaded machine takes seconds of rig time at 10x.
+                operator = self._start_operator(cmds["program"]) if "program" in cmds else None
                 ctl = self.start("controller", cmds["controller"])
-                if "program" in cmds:
-                    self._operator_start(cmds["program"], ctl)
+                if operator is not None:
+                    self._wait_operator(operator, ctl)
                 t0 = time.monotonic()
                 try:
                     return self._watch(duration_s, speed, stop, rig_bound)
@@ -168,10 +171,20 @@ class ProcessSet:
         self.out.write(f"bench: live dashboard at {line.rpartition(' at ')[2]}\n")
         self.out.flush()
 
-    def _operator_start(self, cmd: list[str], ctl: Child) -> None:
+    def _start_operator(self, cmd: list[str]) -> subprocess.Popen[bytes]:
         """Start the program as an operator does: ``controller program start`` (cmd/program)."""
+        with open(self.run_dir / "program.log", "wb") as log:
+            return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)
+
+    def _wait_operator(self, proc: subprocess.Popen[bytes], ctl: Child) -> None:
+        """The operator tool's result (bounded: its own ``--timeout`` plus start-up slack)."""
         log_path = self.run_dir / "program.log"
-        status = self.run_tool(cmd, log_path)
+        try:
+            status = proc.wait(timeout=2 * self.STARTUP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            status = proc.wait(timeout=self.TERM_TIMEOUT_S)
         if status != 0:
             why = f"exited with {ctl.popen.returncode}" if ctl.popen.poll() is not None else "is running"
             raise ConfigError(f"the operator start failed with status {status} (see {log_path}; the controller {why})")
