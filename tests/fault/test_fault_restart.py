@@ -131,7 +131,10 @@ def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProce
     rig.gateway.kill()
     wall_restart = time.monotonic()
     rig.start_gateway()
-    rig.wait_rig_time(10.0)
+    # Rig time ran on while the gateway was down: wait for the new gateway itself (its state/gateway
+    # at 5 Hz wall, then 5 s of rig time by its own meas), not for a rig time already passed.
+    wait_until(lambda: len(tel.gateway_states_since(wall_restart)) >= 10, 30.0, "state/gateway of the new gateway")
+    rig.wait_rig_time(5.0)
     states = {s["state"] for s in tel.gateway_states_since(wall_restart)}
     enabled = hoist_enabled_after(rig, wall_restart)
     report("e-stop, then gateway restart", None,
@@ -141,7 +144,7 @@ def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProce
     # The new gateway did start (an absent one would pass the two checks above): it published
     # ESTOP with the persisted latch as its reason, and it commands the drives, disabled.
     new_states = tel.gateway_states_since(wall_restart)
-    assert len(new_states) >= 5 and states == {"ESTOP"}
+    assert len(new_states) >= 10 and states == {"ESTOP"}
     assert any("estop:persisted" in s.get("reasons", []) for s in new_states), new_states[-1].get("reasons")
     assert rig.tap is not None and len(rig.tap.named("HOIST_CMD", wall_restart)) >= 50
     # It holds the latch until an explicit reset, and then leaves it (so the latch, not a dead
