@@ -72,3 +72,12 @@ def test_cli_rig_id_overrides_config_and_bad_toml_is_an_error(tmp_path: Path, ca
 def test_cli_refuses_udp_multicast(capsys: pytest.CaptureFixture) -> None:
     assert main(["run", "-i", "udp_multicast", "-c", "239.0.0.1", "--duration", "0.1"]) == 1
     assert "udp_multicast" in capsys.readouterr().err
+
+
+def test_max_tare_drift_is_configured_and_published() -> None:
+    assert GatewayConfig().loadcell.max_tare_drift_kg == 3.0
+    assert GatewayConfig().as_dict()["loadcell"]["max_tare_drift_kg"] == 3.0  # config/gateway
+    cfg = config_from_dict({"loadcell": {"max_tare_drift_kg": 1.5}})
+    assert cfg.loadcell.max_tare_drift_kg == 1.5
+    with pytest.raises(ConfigError):
+        config_from_dict({"loadcell": {"max_tare_drift_kg": -1.0}})
