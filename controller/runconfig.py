@@ -209,10 +209,10 @@ def load_config(path: str | Path) -> ControllerConfig:
 #: Lab-scale tuning of the WOB+RPM seeker (Article 3's structure; its Table 3 is for a 12 1/4 in
 #: bit at 10^4 kg). MSE gradients on the lab rig are MPa per kg, hence no dead band (k = 0).
 LAB_WOB_RPM_TUNING: dict[str, float] = {
-    "amplitude_wob_kg": 2.5, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
-    "gain_wob_kg_s": 0.05, "gain_rpm_s": 0.5, "k_wob_mpa_per_kg": 0.0, "k_rpm_mpa_per_rpm": 0.0,
+    "amplitude_wob_kg": 2.0, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
+    "gain_wob_kg_s": 0.1, "gain_rpm_s": 0.5, "k_wob_mpa_per_kg": 0.0, "k_rpm_mpa_per_rpm": 0.0,
     "sigma_wob_mpa_per_kg": 2.0, "sigma_rpm_mpa_per_rpm": 0.5, "dt_s": 0.02, "bit_diameter_in": 2.8 / 2.54,
-    "safety_factor": 3.0, "kp_kg_per_nm": 0.004, "ki_kg_per_nm_s": 0.01,
+    "safety_factor": 1.0, "kp_kg_per_nm": 0.004, "ki_kg_per_nm_s": 0.01, "reactive_avg_s": 1.0,
 }  # fmt: skip
 #: Lab rig input limits used unless [seeker] overrides them (the top drive stalls near 50 kg).
 LAB_WOB_MAX_KG = 45.0

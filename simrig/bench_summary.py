@@ -240,7 +240,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"max torque       {num('max_torque_nm', 'N.m')}",
         f"optimum (model)  WOB0 {num('optimum_wob0_kg', 'kg')}"
         + (f", RPM0 {num('optimum_rpm0', 'rpm')}" if "optimum_rpm0" in summary else "")
-        + f"; t95 {num('t95_s', 's')} from optimize ({num('t95_excite_s', 's')} from excite)",
+        + f", objective {num('optimum_objective', '')}; final {num('final_objective', '')}"
+        + f" ({num('objective_gap_percent', '%')} off); t95 {num('t95_s', 's')} from optimize"
+        + f" ({num('t95_excite_s', 's')} from excite)",
         "phases (t, s)    " + ", ".join(f"{k} {v:g}" for k, v in summary.get("phases_t_s", {}).items()),
         "constraint edges " + ", ".join(f"{k} {v}" for k, v in summary.get("constraint_events", {}).items()),
     ]

@@ -8,6 +8,8 @@ the definition of ``benchmarks/es_convergence.py``. ``t95_s`` is the rig time fr
 ``optimize`` to the first row after which the objective stays there until the end of
 ``optimize`` (0 if it already was; None if never). ``t95_excite_s`` counts from the start of
 ``excite`` instead, so it includes a warm start's step test (which runs in ``excite``).
+``final_objective`` is the model's objective at the last WOB0/RPM0 of ``optimize`` and
+``objective_gap_percent`` its distance from ``optimum_objective`` in % of the optimum.
 """
 
 from __future__ import annotations
@@ -60,6 +62,15 @@ def t95_fields(ctl: list[tuple[float, dict[str, Any]]], options: dict[str, Any])
         if two_d:
             out["optimum_rpm0"] = round(best.rpm, 1)
         out["optimum_objective"] = round(best.objective, 4)
+    if optimize and end_layer is not None:
+        last = optimize[-1][1]
+        w_end, r_end = last.get("wob0_kg"), (last.get("rpm0") if two_d else rpm)
+        if w_end is not None and r_end is not None:
+            j_end = lab_objective(end_layer.rock, founder and end_layer.founder, objective, w_end, r_end)
+            best = optima[end_layer.rock.name]
+            out["final_objective"] = round(j_end, 4)
+            if math.isfinite(j_end) and best.objective:
+                out["objective_gap_percent"] = round(100.0 * abs(j_end - best.objective) / abs(best.objective), 2)
     if not excite or not optimize:
         return out
     sign = 1.0 if MAXIMISED[objective] else -1.0

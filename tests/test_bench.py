@@ -229,7 +229,9 @@ def test_summary_t95_counts_from_optimize_until_the_base_stays_near_the_plants_o
     s = summarize(path, meta={"options": {"formation": "A", "founder": True, "seeker": "wob", "rpm": 200.0}})
     assert s["optimum_wob0_kg"] == pytest.approx(lab_j_optimum_kg(), abs=0.05)
     assert s["t95_s"] == 50.0 and s["t95_excite_s"] == 90.0
+    assert 0.0 < s["objective_gap_percent"] < 1.0  # ends at 32.5 kg, next to the optimum
     # Never near the optimum: None, not a number.
     _write_csv(path, _t95_rows([("excite", 15.0)] * 5 + [("optimize", 16.0)] * 50))
     s = summarize(path, meta={"options": {"formation": "A", "founder": True, "seeker": "wob", "rpm": 200.0}})
     assert s["t95_s"] is None and s["optimum_wob0_kg"] is not None
+    assert s["objective_gap_percent"] > 40.0  # 16 kg: J = 1.6 vs ~4.9 cm/min at the optimum
