@@ -10,14 +10,14 @@ Kalman ROP passed through this layer; ``simrig`` can instead apply the same form
 
 from __future__ import annotations
 
+from gateway.contract.units import CM_MIN_PER_M_H
+
 #: Founder threshold of Article 2, cm/min.
 THRESHOLD_CM_MIN = 7.0
 #: Eq. 17 coefficient c, (cm/min)^(1-d).
 C = 0.35
 #: Eq. 17 exponent d.
 D = 1.5
-#: cm/min per m/h.
-CM_MIN_PER_M_H = 100.0 / 60.0
 
 
 def founder_layer_m_h(rop_m_h: float, threshold_cm_min: float = THRESHOLD_CM_MIN, c: float = C,

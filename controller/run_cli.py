@@ -57,6 +57,8 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="torque limit for the constraint handling, N.m (default: none / the preset's)")
     p.add_argument("--warm-start", action="store_true", default=None,
                    help="warm start: a WOB step test inside the limits, ES from the fitted optimum (thesis 5.2)")
+    p.add_argument("--objective", choices=("rop_mu_wob", "mse", "rop_over_mse"), default=None,
+                   help="objective: rop_mu_wob (wob seeker default), mse (wob_rpm default) or rop_over_mse")
     p.add_argument("--formation-guard", action="store_true", default=None,
                    help="formation-change guard: drop the window and re-excite when the drilling response steps")
     p.add_argument("--founder-layer", action="store_true",
@@ -85,7 +87,8 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
     cfg = load_config(args.config) if args.config else ControllerConfig()
     cfg = cfg.with_overrides(preset=args.preset, kind=SeekerKind(args.seeker) if args.seeker else None,
                              wob0_kg=args.wob0, rpm=args.rpm, torque_limit_nm=args.torque_limit,
-                             warm_start=args.warm_start, formation_guard=args.formation_guard)
+                             warm_start=args.warm_start, formation_guard=args.formation_guard,
+                             objective=args.objective)
     if args.rig_id is not None:
         cfg.rig_id = args.rig_id
         cfg.__post_init__()
@@ -148,7 +151,8 @@ def static_state(cfg: ControllerConfig) -> dict[str, Any]:
     torque = s.resolved_torque_limit_nm
     if torque is None and s.resolved_kind is SeekerKind.WOB_RPM:
         torque = LAB_WOB_RPM_TORQUE_LIMIT_NM
-    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": torque, "warm_start": s.warm_start,
+    return {"seeker": s.resolved_kind.value, "preset": s.preset, "torque_limit_nm": torque,
+            "warm_start": s.warm_start, "objective": s.objective,
             "target_depth_m": cfg.program.target_depth_m}
 
 

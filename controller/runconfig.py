@@ -87,6 +87,9 @@ class SeekerSettings:
     #: Formation-change guard (controller.formation_guard): on a step of the drilling response drop
     #: the window, re-excite, and do not adapt on a gradient that mixes two formations.
     formation_guard: bool = False
+    #: Objective: None = the seeker's own (wob: "rop_mu_wob", wob_rpm: "mse"); "rop_over_mse" for
+    #: either, "mse" for wob too. The lab gains per objective are LAB_OBJECTIVE_TUNING's.
+    objective: str | None = None
     #: Further keyword overrides passed to the seeker's preset constructor (numbers only).
     overrides: dict[str, float] = field(default_factory=dict)
 
@@ -224,6 +227,16 @@ LAB_RPM_MAX = 250.0
 LAB_WOB_RPM_TORQUE_LIMIT_NM = 5.5
 
 
+#: Lab gains when another objective than the seeker's own is chosen: the adaptation speed per kg
+#: of gradient must match the objective's units (ROP/MSE: ~1e-3 (m/h)/MPa per kg in concrete A,
+#: MSE: ~2-4 MPa per kg in phase II). Untuned beyond order of magnitude (see docs).
+LAB_OBJECTIVE_TUNING: dict[tuple[str, str], dict[str, float]] = {
+    ("wob", "rop_over_mse"): {"gain": 30.0},
+    ("wob", "mse"): {"gain": 0.01},
+    ("wob_rpm", "rop_over_mse"): {"sigma_wob_mpa_per_kg": 1e-3, "sigma_rpm_mpa_per_rpm": 2e-4},
+}
+
+
 def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
     """``factory(wob0_kg, rpm0) -> seeker`` for ``[seeker]``; bad overrides raise ConfigError now."""
     from controller.es import AprioriLimits, WobRpmSeeker, WobSeeker
@@ -242,7 +255,11 @@ def seeker_factory(settings: SeekerSettings) -> SeekerFactory:
         from controller.formation_guard import GuardConfig
 
         common["formation_guard"] = GuardConfig()
-    extra = dict(settings.overrides)
+    extra: dict[str, Any] = {}
+    if settings.objective is not None:
+        extra["objective"] = settings.objective
+        extra.update(LAB_OBJECTIVE_TUNING.get((settings.resolved_kind.value, settings.objective), {}))
+    extra.update(settings.overrides)
 
     if settings.resolved_kind is SeekerKind.WOB:
         def factory(wob0_kg: float, rpm0: float) -> Seeker:

@@ -25,6 +25,12 @@ def require_window_periods(owner: str, n: object) -> None:
         raise ConfigError(f'Expected {owner} "window_periods" to be an integer >= 1, but got {n!r}.')
 
 
+def require_choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise ConfigError(f'Expected {owner} "{name}" to be one of {", ".join(choices)}, but got {value!r}.')
+
+
 #: Fewest samples a least-squares window may hold (one excitation period must show both levels).
 MIN_WINDOW_SAMPLES = 4
 

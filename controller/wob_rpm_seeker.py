@@ -38,10 +38,17 @@ from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
 from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
 from controller.lsq import SlidingMoments
-from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse
+from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse, rop_over_mse
+from controller.penalties import TorqueOscillation, excess_factor
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
-from controller.seeker_checks import DtMonitor, require_positive, require_window_periods, window_samples
+from controller.seeker_checks import (
+    DtMonitor,
+    require_choice,
+    require_positive,
+    require_window_periods,
+    window_samples,
+)
 from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -90,6 +97,16 @@ class WobRpmSeekerConfig:
     square_wave: str = "half_open"
     #: Predictive gate blocks WOB changes in both directions (Article 3 Eq. 16 as in the reference).
     gate_both_directions: bool = False
+    #: Objective: "mse" (Article 3, minimised) or "rop_over_mse" (thesis 5.2, maximised; retune
+    #: k/sigma: its gradients are (m/h)/MPa per kg and per rpm).
+    objective: str = "mse"
+    #: Eq. 13-style penalty on torque above a margin (controller.penalties); inf = off.
+    torque_margin_nm: float = math.inf
+    torque_margin_rho: float = 0.1
+    #: Eq. 13-style penalty on the torque oscillation amplitude (std over vibration_window_s); inf = off.
+    vibration_limit_nm: float = math.inf
+    vibration_rho: float = 0.1
+    vibration_window_s: float = 5.0
 
     def __post_init__(self) -> None:
         require_positive(
@@ -98,6 +115,7 @@ class WobRpmSeekerConfig:
             ("period_wob_s", "period_rpm_s", "dt_s", "sigma_wob_mpa_per_kg", "sigma_rpm_mpa_per_rpm"),
         )
         require_window_periods("WobRpmSeeker", self.window_periods)
+        require_choice("WobRpmSeeker", "objective", self.objective, ("mse", "rop_over_mse"))
         window_samples("WOB period", self.period_wob_s, self.dt_s)
 
     @property
@@ -109,11 +127,10 @@ class WobRpmSeekerConfig:
 class WobRpmSeeker:
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
 
-    #: The objective (MSE) is minimised.
-    MAXIMISE = False
-
     def __init__(self, config: WobRpmSeekerConfig) -> None:
         self.config = config
+        #: Whether the objective is maximised (ROP/MSE) or minimised (MSE).
+        self.MAXIMISE = config.objective == "rop_over_mse"
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
         self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
         try:
@@ -160,6 +177,7 @@ class WobRpmSeeker:
             c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset, reference_arithmetic=c.reference
         )
         self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
+        self._vibration = TorqueOscillation(int(round(c.vibration_window_s / c.dt_s)))
         self._steps = 0
         self._tau_s = 0.0
         self._g_wob = self._g_rpm = self._g_t = 0.0
@@ -187,11 +205,17 @@ class WobRpmSeeker:
             return mse
         if c.reference:
             return reference_rop_limit_mse(mse, sample.rop, c.rop_limit_m_h)
-        return rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho)
+        penalty = excess_factor(sample.torque, c.torque_margin_nm, c.torque_margin_rho) * excess_factor(
+            self._vibration.std_nm, c.vibration_limit_nm, c.vibration_rho)
+        if c.objective == "rop_over_mse":
+            j = rop_over_mse(sample.rop, rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho))
+            return j / penalty
+        return rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho) * penalty
 
     def observe(self, sample: Sample, dt: float) -> None:
         """Record a sample into the windows without exciting or adapting (ramp-up, reference i = 1..60)."""
         self._check_dt(dt)
+        self._vibration.push(sample.torque)
         j = self.objective(sample)
         if not math.isfinite(j):
             self._reject(sample, "observe")
@@ -206,6 +230,7 @@ class WobRpmSeeker:
         self._check_dt(dt)
         self._steps += 1
         self._tau_s += dt
+        self._vibration.push(sample.torque)
         j = self.objective(sample)
         valid = math.isfinite(j)
         row = (sample.wob, sample.rpm, sample.torque, j)
@@ -226,12 +251,15 @@ class WobRpmSeeker:
                 self._g_wob, self._g_rpm = fit_j
                 self._fitted = True
                 adapting = True
+                # Descent on the minimised quantity: J itself, or -J for a maximised objective.
+                sg = -1.0 if self.MAXIMISE else 1.0
+                g_wob, g_rpm = sg * self._g_wob, sg * self._g_rpm
                 if c.reference:
-                    adapt_wob = sat(self._g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s
-                    adapt_rpm = sat(self._g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s
+                    adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s
+                    adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s
                 else:
-                    adapt_wob = sat(self._g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
-                    adapt_rpm = sat(self._g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
+                    adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
+                    adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
             if fit_t is not None:
                 self._g_t = fit_t[0]
         # Adaptation is subtracted (descent on J): adapt_wob < 0 means the WOB base increases.

@@ -29,15 +29,24 @@ from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
 from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
 from controller.lsq import SlidingMoments
-from controller.objectives import rop_minus_mu_wob
+from controller.objectives import bit_area_mm2, mse_mpa, rop_minus_mu_wob, rop_over_mse
 from controller.sample import Sample, SeekerState, Setpoint
-from controller.seeker_checks import DtMonitor, require_positive, require_window_periods, window_samples
+from controller.seeker_checks import (
+    DtMonitor,
+    require_choice,
+    require_positive,
+    require_window_periods,
+    window_samples,
+)
 from gateway.contract.errors import ConfigError
 from gateway.contract.units import CM_MIN_PER_M_H
 
 logger = logging.getLogger(__name__)
 
 _WOB, _T, _J = 0, 1, 2
+
+#: Objectives of the WOB seeker.
+OBJECTIVES = ("rop_mu_wob", "rop_over_mse", "mse")
 
 
 
@@ -74,6 +83,12 @@ class WobSeekerConfig:
     #: Predictive gate blocks WOB changes in both directions (Article 1 Eq. 11) instead of only
     #: increases (Article 2 Eq. 11, the default).
     gate_both_directions: bool = False
+    #: Objective: "rop_mu_wob" (Eq. 2, maximised), "rop_over_mse" (thesis 5.2, maximised) or "mse"
+    #: (minimised). ``mu``/``rop_scale`` apply to rop_mu_wob only; ``gain`` must suit the objective's
+    #: gradient (the lab CLI picks one per objective).
+    objective: str = "rop_mu_wob"
+    #: Bit diameter for the MSE objectives, in.
+    bit_diameter_in: float = 12.25
     #: Reactive form of Article 1: lambda is an offset on the setpoint (``WOB_SP = WOB_0 + d -
     #: lambda``, lambda = Kp*e + Ki*Psi*dt held while Psi is), not subtracted from WOB_0 every step.
     reactive_offset: bool = False
@@ -81,6 +96,7 @@ class WobSeekerConfig:
     def __post_init__(self) -> None:
         require_positive("WobSeeker", self, ("period_s", "dt_s"))
         require_window_periods("WobSeeker", self.window_periods)
+        require_choice("WobSeeker", "objective", self.objective, OBJECTIVES)
         window_samples("excitation period", self.period_s, self.dt_s)
 
     @property
@@ -92,11 +108,11 @@ class WobSeekerConfig:
 class WobSeeker:
     """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
 
-    #: The objective is maximised (``J = ROP - mu*WOB``).
-    MAXIMISE = True
-
     def __init__(self, config: WobSeekerConfig) -> None:
         self.config = config
+        #: Whether the objective is maximised (ROP - mu*WOB, ROP/MSE) or minimised (MSE).
+        self.MAXIMISE = config.objective != "mse"
+        self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
         try:
             self._sq = SquareWave(config.amplitude_kg, config.period_s, config.square_wave)
@@ -123,6 +139,7 @@ class WobSeeker:
         """
         base = WobSeekerConfig(
             wob0_kg=wob0, rpm=200.0, amplitude_kg=2.5, period_s=40.0, mu=0.1, gain=0.006 / 0.02, dt_s=0.02,
+            bit_diameter_in=2.8 / 2.54,
             rop_scale=CM_MIN_PER_M_H, kp_kg_per_nm=0.004, ki_kg_per_nm_s=0.01, reactive_avg_s=1.0,
             limits=AprioriLimits(wob_min_kg=0.0, wob_max_kg=50.0),
         )  # fmt: skip
@@ -149,7 +166,7 @@ class WobSeeker:
         """
         base = WobSeekerConfig(
             wob0_kg=wob0, rpm=150.0, amplitude_kg=200.0, period_s=240.0, mu=0.005,
-            gain=250.0 if noisy else 400.0, dt_s=1.0, reactive_reset=ReactiveReset.NEVER,
+            gain=250.0 if noisy else 400.0, dt_s=1.0, reactive_reset=ReactiveReset.NEVER, bit_diameter_in=8.5,
             gate_both_directions=True, reactive_offset=True,
         )  # fmt: skip
         return cls._preset(base, overrides)
@@ -181,15 +198,21 @@ class WobSeeker:
         return self._window.window
 
     def objective(self, sample: Sample) -> float:
-        """``J = ROP*rop_scale - mu*WOB`` (Eq. 2)."""
-        return rop_minus_mu_wob(sample.rop * self.config.rop_scale, sample.wob, self.config.mu)
+        """``J = ROP*rop_scale - mu*WOB`` (Eq. 2), ROP/MSE or MSE (``inf`` when ROP <= 0)."""
+        c = self.config
+        if c.objective == "rop_mu_wob":
+            return rop_minus_mu_wob(sample.rop * c.rop_scale, sample.wob, c.mu)
+        mse = mse_mpa(sample.wob, c.rpm, sample.torque, sample.rop, self._area_mm2)
+        return mse if c.objective == "mse" else (rop_over_mse(sample.rop, mse) if math.isfinite(mse) else math.inf)
 
     def observe(self, sample: Sample, dt: float) -> None:
         """Record a sample into the windows without exciting or adapting (ramp-up, constant-WOB drilling)."""
         self._check_dt(dt)
         j = self.objective(sample)
-        self._window.push((sample.wob, sample.torque, j))
         self._torque_avg.push(sample.torque)
+        if not math.isfinite(j):
+            return  # MSE without ROP (off bottom): nothing to learn from
+        self._window.push((sample.wob, sample.torque, j))
         self._state = replace(self._state, objective=j, t_avg=self._window.mean(_T))
 
     def step(self, sample: Sample, dt: float) -> Setpoint:
@@ -200,22 +223,26 @@ class WobSeeker:
         self._tau_s += dt
         j = self.objective(sample)
         row = (sample.wob, sample.torque, j)
-        self._check_formation(row)
-        self._window.push(row)
-        self._refill = max(0, self._refill - 1)
+        valid = math.isfinite(j)
+        if valid:
+            self._check_formation(row)
+            self._window.push(row)
+            self._refill = max(0, self._refill - 1)
+        else:
+            self._rejected += 1
         t_filt = self._torque_avg.push(sample.torque)
         t_avg = self._window.mean(_T)
         delta = 0.0
         adapting = False
         suspect = self._guard is not None and self._guard.suspect
-        if self._steps > self._window.window and self._refill == 0 and not suspect:
+        if valid and self._steps > self._window.window and self._refill == 0 and not suspect:
             fit_j = self._window.slopes(_J, (_WOB,))
             fit_t = self._window.slopes(_T, (_WOB,))
             if fit_j is not None:
                 self._g_wob = fit_j[0]
                 self._fitted = True
                 adapting = True
-                delta = c.gain * self._g_wob * dt
+                delta = (1.0 if self.MAXIMISE else -1.0) * c.gain * self._g_wob * dt
             if fit_t is not None:
                 self._g_t = fit_t[0]
         predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=delta > 0.0)

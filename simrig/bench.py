@@ -87,6 +87,8 @@ class BenchOptions:
     warm_start: bool = False
     #: Controller formation-change guard.
     formation_guard: bool = False
+    #: Controller objective (None: the seeker's own).
+    objective: str | None = None
     extra_controller_args: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
@@ -208,6 +210,8 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
         ctl += ["--warm-start"]
     if opts.formation_guard:
         ctl += ["--formation-guard"]
+    if opts.objective is not None:
+        ctl += ["--objective", opts.objective]
     if opts.lockstep:
         # The rig-time bound and the start in the controller itself: the same rig time every run
         # (an operator's cmd/program start would land at whatever rig time the wall clock says).
@@ -351,6 +355,8 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-web", dest="web", action="store_const", const=None, help="no live dashboard")
     p.add_argument("--warm-start", action="store_true",
                    help="controller warm start: WOB step test inside the limits, ES from the fitted optimum")
+    p.add_argument("--objective", choices=("rop_mu_wob", "mse", "rop_over_mse"), default=None,
+                   help="controller objective (default: rop_mu_wob for wob, mse for wob_rpm)")
     p.add_argument("--formation-guard", action="store_true",
                    help="controller formation-change guard (try with --formation AB --wob0 28)")
     p.set_defaults(func=bench_command)
@@ -371,7 +377,7 @@ def bench_command(ns: argparse.Namespace) -> int:
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
                         warm_start=ns.warm_start, formation_guard=ns.formation_guard, lockstep=ns.lockstep,
-                        web=ns.web)
+                        web=ns.web, objective=ns.objective)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     if not ns.lockstep and ns.speed is not None and not math.isfinite(ns.speed):
         raise ConfigError("--speed max needs lock-step (drop --no-lockstep)")
