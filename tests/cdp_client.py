@@ -166,3 +166,24 @@ class Browser:
         await page.call("Emulation.setDeviceMetricsOverride", width=1440, height=1000, deviceScaleFactor=1,
                         mobile=False)
         return page
+
+
+async def check_live_dashboard(url: str, user_dir: Path, screenshot: Path, timeout_s: float = 60.0) -> dict[str, Any]:
+    """Open the dashboard of a running rig: no console errors, a WOB reading that keeps changing
+    (each new value within 1 s), charts that grow; save a screenshot. Returns what it measured."""
+    async with Browser.launch(user_dir) as browser:
+        page = await browser.page()
+        await page.goto(url)
+        wob = "document.getElementById('wob-value').textContent"
+        await page.wait_for(f"{wob} !== '-'", timeout_s)
+        await page.wait_for("rigbus.charts.wob.data[1].filter(v => v != null).length > 20", timeout_s)
+        points0 = await page.evaluate("rigbus.points('wob')")
+        gaps_s = []
+        for _ in range(5):
+            before = await page.evaluate(wob)
+            gaps_s.append(await page.wait_for(f"{wob} !== {json.dumps(before)}", 5.0, poll_s=0.02))
+        await asyncio.sleep(1.0)
+        points1 = await page.evaluate("rigbus.points('wob')")
+        await page.screenshot(screenshot)
+        return {"update_gaps_s": gaps_s, "points": (points0, points1), "console_errors": list(page.console_errors),
+                "badge": await page.evaluate("document.getElementById('gw-badge').textContent")}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import json
 import os
@@ -9,11 +10,13 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
 
 import pytest
+from cdp_client import check_live_dashboard, chromium_path
 from conftest import free_port
 from mcap.reader import make_reader
 
@@ -52,10 +55,40 @@ def _run_dir(tmp_path: Path) -> Path:
     return dirs[0]
 
 
+def _dashboard_in_chromium(proc: subprocess.Popen[bytes], tmp_path: Path) -> tuple[bytes, dict | None]:
+    """Read the bench's output while it runs; once it prints the dashboard URL, look at the live
+    dashboard in headless chromium (if installed). Returns (all output, what the browser saw)."""
+    chunks: list[bytes] = []
+    reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: proc.stdout.read1(4096), b"")), daemon=True)
+    reader.start()
+    seen = None
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and proc.poll() is None:
+        text = b"".join(chunks).decode(errors="replace")
+        if "bench: live dashboard at " in text:
+            url = text.split("bench: live dashboard at ", 1)[1].split()[0]
+            if chromium_path() is not None:
+                out_dir = Path(os.environ.get("RIGBUS_TEST_ARTIFACTS", tmp_path))
+                out_dir.mkdir(parents=True, exist_ok=True)
+                seen = asyncio.run(check_live_dashboard(url, tmp_path / "chromium", out_dir / "dashboard-bench.png"))
+            break
+        time.sleep(0.2)
+    proc.wait(timeout=110)
+    reader.join(10)
+    return b"".join(chunks), seen
+
+
 @pytest.mark.slow
 def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
     proc = _bench(tmp_path, "--speed", "10", "--duration", "150")
-    out = proc.communicate(timeout=110)[0].decode()
+    raw, seen = _dashboard_in_chromium(proc, tmp_path)
+    out = raw.decode()
+    if seen is not None:
+        # The live dashboard on a real bench: clean console, a WOB reading renewed within 1 s,
+        # charts that grow (screenshot dashboard-bench.png next to the test output).
+        assert seen["console_errors"] == [], seen["console_errors"]
+        assert max(seen["update_gaps_s"]) < 1.0, seen["update_gaps_s"]
+        assert seen["points"][1] > seen["points"][0] > 20, seen["points"]
     run = _run_dir(tmp_path)
     for name in ("recording.mcap", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
                  "gateway.log", "controller.log", "recorder.log", "gateway.toml", "program.log"):

@@ -294,9 +294,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", required=True, help="PNG file to write")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("info", help="check a recording: records, torn tail; --recover truncates it")
+    p = sub.add_parser("info", help="check a recording: records, torn tail; --recover repairs it")
     p.add_argument("input", help="recording file")
-    p.add_argument("--recover", action="store_true", help="truncate a torn or corrupt tail")
+    p.add_argument("--recover", action="store_true",
+                   help="repair a torn or corrupt tail (.rbrec: truncate it; MCAP: rewrite with a summary)")
     p.set_defaults(func=cmd_info)
     return prepare_parser(parser)
 
