@@ -10,9 +10,6 @@ recovery. Everything binds 127.0.0.1, every wait is bounded.
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -25,7 +22,6 @@ import can
 import numpy as np
 import pytest
 import zenoh
-from gateway_rig import free_port
 
 from gateway.contract.cli_options import make_config
 from gateway.contract.keys import RigKeys
@@ -42,25 +38,20 @@ from gateway.contract.payloads import (
 )
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
+from tests.support.ports import free_port
+from tests.support.procs import Proc
 
 pytestmark = pytest.mark.slow
 PY = sys.executable
-ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
-def spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    out = open(log, "wb")  # noqa: SIM115 - closed with the process
-    return subprocess.Popen([PY, *args], stdout=out, stderr=subprocess.STDOUT, env=ENV, cwd=str(log.parent))
+def spawn(args: list[str], log: Path) -> Proc:
+    """``python ARGS`` with its output in ``log``'s folder (named after it), via the shared harness."""
+    return Proc.spawn(log.stem, [PY, *args], log.parent)
 
 
-def stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
+def stop(proc: Proc) -> None:
+    proc.stop(timeout_s=10.0)
 
 
 def wait_port(port: int, timeout_s: float = 20.0) -> None:
@@ -232,7 +223,7 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
         if gw is not None:
             stop(gw)
         stop(sim)
-    assert gw.returncode == 0, (workdir / "gateway.log").read_text()[-3000:]
+    assert gw.returncode == 0, gw.log()[-3000:]
     frames = list(can.BLFReader(str(record)))
     names = {f.arbitration_id for f in frames}
     assert {0x080, 0x100, 0x110, 0x200, 0x210, 0x220} <= names  # received and sent frames recorded
@@ -269,8 +260,7 @@ def test_remote_can_server_killed_safe_stop_reconnect_recovery(workdir: Path) ->
         pace(3.0, lambda: (client.hoist(HoistMode.VELOCITY, 0.002), client.topdrive(100.0)))
         assert client.meas[-1].state == "ACTIVE" and client.meas[-1].hoist_vel_m_s > 0.0
 
-        server.kill()  # the python-can-remote server dies under both nodes
-        server.wait(timeout=5)
+        server.kill()  # the python-can-remote server dies under both nodes (SIGKILL, reaped)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not (client.states and client.last_state()["state"] == "LINK_LOST"):
             node.step()  # its sends fail: the rig's own watchdogs stop the drives
