@@ -321,6 +321,17 @@ def test_service_units_are_hardened_and_restart(name: str) -> None:
     assert zenoh_config and (DEPLOY / "rig" / "zenoh" / Path(zenoh_config.group(1)).name).exists()
 
 
+def test_controller_unit_never_starts_a_program_by_itself() -> None:
+    """IEC 60204-1 §7.5: a boot, power cut or Restart=on-failure must not start drilling. The unit
+    and its shipped EnvironmentFile never pass --start, so the controller waits in WAIT_START for
+    an operator's cmd/program start after every (re)start."""
+    unit = _unit("rigbus-controller.service")
+    env = (DEPLOY / "rig" / "controller.env").read_text()
+    args = " ".join(re.findall(r'^RIGBUS_CONTROLLER_ARGS="([^"]*)"', env, re.M))
+    assert "--start" not in unit["Service.ExecStart"][0].split() and "--start" not in args.split()
+    assert unit["Service.Restart"] == ["on-failure"]  # restarts happen, and each one waits again
+
+
 def test_gateway_unit_survives_a_can_unplug_and_names_no_interface() -> None:
     """A USB-CAN unplug stops only the CAN unit; the interface is named once, in can.env."""
     unit = _unit("rigbus-gateway.service")
