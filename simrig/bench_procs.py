@@ -224,8 +224,9 @@ class ProcessSet:
                     return faults
             now = time.monotonic()
             with self._lock:
-                t = self._ctl.get("t")
-            if isinstance(t, (int, float)) and t_start is None:
+                t, phase = self._ctl.get("t"), self._ctl.get("phase")
+            # The rig-time bound counts from the operator's start, not from the wait before it.
+            if isinstance(t, (int, float)) and t_start is None and phase != "wait_start":
                 t_start = float(t)
             over = rig_bound and t_start is not None and isinstance(t, (int, float)) and t - t_start >= duration_s
             if not finishing and (stop.is_set() or over or now > wall_deadline):
