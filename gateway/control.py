@@ -34,7 +34,7 @@ from gateway.safety import (
     SafetySupervisor,
     TopdriveAction,
 )
-from gateway.tare import TareGuard, TareInputs
+from gateway.tare import TareGuard, tare_request
 
 logger = logging.getLogger(__name__)
 
@@ -394,40 +394,5 @@ class ControlCore:
         return meas
 
     def tare(self) -> dict[str, Any]:
-        """Re-zero the load cell if the bit hangs free and still; reply map for the ``tare`` queryable.
-
-        The rules are :class:`gateway.tare.TareGuard`'s; a refusal is counted by reason.
-        """
-        limit = self.cfg.timeouts.status_timeout_s
-        load_age, hoist_age = self.frame_age_s("LOADCELL"), self.frame_age_s("HOIST_STATUS")
-        load = self.signals.get("LOADCELL", {})
-        hoist = self.signals.get("HOIST_STATUS", {})
-        filtered_wob = self.wob_filter.value
-        cmd = self.hoist_cmd if self.supervisor.state is GatewayState.ACTIVE else None
-        lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
-                                        (cmd.mode is HoistMode.VELOCITY and (cmd.velocity_m_s or 0.0) > 0.0))
-        inputs = TareInputs(
-            now_s=self.rig_time_s if self.rig_time_s is not None else 0.0,
-            loadcell_fresh=load_age is not None and load_age <= limit and "hookload" in load,
-            hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
-            overload=bool(load.get("overload", 0)),
-            filtered_hookload_kg=None if filtered_wob is None else filtered_wob + self.tare_kg,
-            filtered_wob_kg=filtered_wob or 0.0,
-            hoist_velocity_m_s=float(hoist.get("velocity", 0.0)),
-            lowering_commanded=lowering,
-        )
-        refusal, message = self.tare_guard.judge(inputs)
-        if refusal is not None:
-            self.health.tare_refused[str(refusal)] += 1
-            logger.warning("tare refused (%s): %s", refusal, message)
-            return {"ok": False, "error": f"{refusal}: {message}", "reason": str(refusal), "tare_kg": self.tare_kg}
-        old = self.tare_kg
-        # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
-        # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
-        # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
-        assert inputs.filtered_hookload_kg is not None  # judged above
-        self.tare_kg = self.tare_guard.clamp(inputs.filtered_hookload_kg)
-        self.wob_filter.reset((filtered_wob or 0.0) - (self.tare_kg - old))
-        self.health.tares += 1
-        logger.warning("tare %.3f kg -> %.3f kg", old, self.tare_kg)
-        return {"ok": True, "tare_kg": self.tare_kg, "previous_tare_kg": old, "t": self.rig_time_s}
+        """Re-zero the load cell if the bit hangs free and still; reply map for the ``tare`` queryable."""
+        return tare_request(self)

@@ -19,11 +19,20 @@ holds by construction. Pure: rig times are passed in; no clock, no I/O.
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TYPE_CHECKING, Any
 
 from gateway.config import LoadcellConfig
+from gateway.contract.payloads import HoistMode
+from gateway.contract.states import GatewayState
+
+if TYPE_CHECKING:
+    from gateway.control import ControlCore
+
+logger = logging.getLogger(__name__)
 
 
 class TareRefusal(StrEnum):
@@ -120,3 +129,45 @@ class TareGuard:
         """The tare bounded to ``tare_kg +- max_tare_drift_kg`` of the configured frame weight."""
         lo, hi = self.cfg.tare_kg - self.cfg.max_tare_drift_kg, self.cfg.tare_kg + self.cfg.max_tare_drift_kg
         return min(hi, max(lo, tare_kg))
+
+
+def tare_request(core: ControlCore) -> dict[str, Any]:
+    """Judge a tare request against the core's latest frames and apply it; the ``tare`` reply map.
+
+    ``{ok: true, tare_kg, previous_tare_kg, t}`` or ``{ok: false, error, reason, tare_kg}``; a
+    refusal is counted by reason in ``core.health.tare_refused``.
+    """
+    limit = core.cfg.timeouts.status_timeout_s
+    load_age, hoist_age = core.frame_age_s("LOADCELL"), core.frame_age_s("HOIST_STATUS")
+    load = core.signals.get("LOADCELL", {})
+    hoist = core.signals.get("HOIST_STATUS", {})
+    filtered_wob = core.wob_filter.value
+    cmd = core.hoist_cmd if core.supervisor.state is GatewayState.ACTIVE else None
+    lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
+                                    (cmd.mode is HoistMode.VELOCITY and (cmd.velocity_m_s or 0.0) > 0.0))
+    filtered_hookload = None if filtered_wob is None else filtered_wob + core.tare_kg
+    inputs = TareInputs(
+        now_s=core.rig_time_s if core.rig_time_s is not None else 0.0,
+        loadcell_fresh=load_age is not None and load_age <= limit and "hookload" in load,
+        hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
+        overload=bool(load.get("overload", 0)),
+        filtered_hookload_kg=filtered_hookload,
+        filtered_wob_kg=filtered_wob or 0.0,
+        hoist_velocity_m_s=float(hoist.get("velocity", 0.0)),
+        lowering_commanded=lowering,
+    )
+    refusal, message = core.tare_guard.judge(inputs)
+    if refusal is not None or filtered_hookload is None:
+        reason = str(refusal or TareRefusal.NO_LOADCELL)
+        core.health.tare_refused[reason] += 1
+        logger.warning("tare refused (%s): %s", reason, message)
+        return {"ok": False, "error": f"{reason}: {message}", "reason": reason, "tare_kg": core.tare_kg}
+    old = core.tare_kg
+    # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
+    # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
+    # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
+    core.tare_kg = core.tare_guard.clamp(filtered_hookload)
+    core.wob_filter.reset((filtered_wob or 0.0) - (core.tare_kg - old))
+    core.health.tares += 1
+    logger.warning("tare %.3f kg -> %.3f kg", old, core.tare_kg)
+    return {"ok": True, "tare_kg": core.tare_kg, "previous_tare_kg": old, "t": core.rig_time_s}
