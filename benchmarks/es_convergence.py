@@ -3,8 +3,10 @@
 Both seekers drive the same plant with the same seeded sensor noise, amplitude, period and
 adaptation gain; each sees ``J = ROP_kf - mu*WOB`` with the ROP from the same Kalman filter on the
 noisy block position. Plants: the full-scale rig of Article 1 (8 1/2 in, 150 rpm, 1 s steps,
-``simrig.fullscale``) and the lab rig of Article 2 (concrete A with the founder layer, 200 rpm,
-50 Hz, ``simrig.offline``).
+``simrig.fullscale``), the lab rig of Article 2 (concrete A with the founder layer, 200 rpm,
+50 Hz, ``simrig.offline``) and Article 3's extended model (``simrig.extended``, WOB + RPM, MSE,
+with torque/ROP noise added): formation A from Sim 1's start, and "A -> B": formation B from A's
+optimum (the change). Classical ES there is two sine-dithered loops (WOB, RPM) on the same MSE.
 "Reached" = the plant's true static ``J`` at the seeker's base WOB first gets within 5 % of the
 way from the start to the optimum (and stays there for the rest of the run). The ratio is
 classical / proposed (> 1: the proposed ES is faster); ``warm/classical`` is the time of the proposed
@@ -24,12 +26,14 @@ import time
 import numpy as np
 
 from controller.classical import ClassicalEs, ClassicalEsConfig
-from controller.es import Sample, WobSeeker
+from controller.es import Sample, WobRpmSeeker, WobSeeker
 from controller.estimators import RopKalmanFilter
+from controller.objectives import bit_area_mm2, mse_mpa
 from controller.reproduce.lab_blocks import lab_j_optimum_kg
 from controller.warmstart import StepTestConfig, WarmStart
 from gateway.contract.units import CM_MIN_PER_M_H
 from simrig.bitrock import CONCRETE_A
+from simrig.extended import FORMATION_A, FORMATION_B, ExtendedRig, ExtendedRigConfig, bit_response
 from simrig.founder import founder_rop
 from simrig.fullscale import ARTICLE1_LAW, ARTICLE1_NOISE, FullScaleConfig, FullScaleRig, SensorNoise
 from simrig.offline import OfflineLabConfig, OfflineLabRig
@@ -140,6 +144,56 @@ def run_lab(kind: str, seed: int, max_s: float) -> tuple[float, float]:
     return reached, base
 
 
+ART3_NOISE_T_NM = 100.0  # torque reading noise, N.m (Article 3 is noise-free; these runs add some)
+ART3_NOISE_ROP_M_H = 0.3  # ROP estimate noise, m/h
+
+
+def art3_optimum(formation: object) -> tuple[float, float, float]:
+    """Brute-force MSE minimum of the extended model: (MSE, WOB, RPM) on a 50 kg x 0.5 rpm grid."""
+    wobs = np.arange(9000.0, 16000.0, 50.0)
+    rpms = np.arange(60.0, 130.0, 0.5)
+    return min((bit_response(formation, w, r).mse_mpa, w, r) for w in wobs for r in rpms)  # type: ignore[arg-type]
+
+
+def run_art3(kind: str, seed: int, formation: object, wob0: float, rpm0: float, max_s: int) -> tuple[float, float]:
+    """Article 3 extended model (1 s steps, noisy T and ROP): seconds until the base MSE stays within 95 %."""
+    rng = np.random.default_rng(seed)
+    rig = ExtendedRig(ExtendedRigConfig(formation=formation))  # type: ignore[arg-type]
+    if kind in ("proposed", "warm"):
+        seeker = WobRpmSeeker.article3(wob0, rpm0)
+        if kind == "warm":
+            seeker = WarmStart(seeker, StepTestConfig.full_scale(rpm_step=10.0))
+    else:  # sine dithers at the proposed ES's periods and amplitudes; gains give its maximal rates
+        es_w = ClassicalEs(ClassicalEsConfig(u0=wob0, amplitude=200.0, period_s=120.0, gain=1000.0, maximise=False))
+        es_r = ClassicalEs(ClassicalEsConfig(u0=rpm0, amplitude=2.0, period_s=60.0, gain=0.15, maximise=False))
+    mse0 = bit_response(formation, wob0, rpm0).mse_mpa  # type: ignore[arg-type]
+    mse_opt = art3_optimum(formation)[0]
+    target = mse0 - 0.95 * (mse0 - mse_opt)
+    wob_sp, rpm_sp, base_w, base_r = wob0, rpm0, wob0, rpm0
+    reached = math.nan
+    for t in range(max_s):
+        st = rig.step(wob_sp, rpm_sp, 1.0)
+        sample = Sample(wob=st.wob_kg, rpm=st.rpm, torque=st.torque_nm + ART3_NOISE_T_NM * rng.standard_normal(),
+                        rop=max(1e-3, st.rop_m_h + ART3_NOISE_ROP_M_H * rng.standard_normal()))
+        if t < 60:  # the reference procedure's 60 s without dither
+            if kind != "classical":
+                seeker.observe(sample, 1.0)
+            continue
+        if kind != "classical":
+            sp = seeker.step(sample, 1.0)
+            wob_sp, rpm_sp, base_w, base_r = sp.wob, sp.rpm, sp.wob0, sp.rpm0
+        else:
+            j = mse_mpa(sample.wob, sample.rpm, sample.torque, sample.rop, bit_area_mm2(12.25))
+            wob_sp, rpm_sp = es_w.step(j, 1.0), es_r.step(j, 1.0)
+            base_w, base_r = es_w.u_bar, es_r.u_bar
+        ok = bit_response(formation, base_w, base_r).mse_mpa <= target  # type: ignore[arg-type]
+        if ok and math.isnan(reached):
+            reached = float(t - 60)
+        elif not ok:
+            reached = math.nan
+    return reached, base_w
+
+
 def _row(label: str, results: dict[str, tuple[float, float]], wall_s: float, digits: int) -> str:
     tc = results["classical"][0]
     parts = [f"{label:>14}:"]
@@ -162,6 +216,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--max-s", type=int, default=9000, help="full-scale run length, s (classical needs ~4400)")
     ap.add_argument("--lab-max-s", type=float, default=700.0, help="lab run length, s (the block is 0.6 m)")
+    ap.add_argument("--art3-max-s", type=int, default=8000, help="Article 3 run length, s")
     args = ap.parse_args()
     print(f"plant: Article 1 full-scale, optimum {ARTICLE1_LAW.j_optimum_kg(RPM, MU):.0f} kg; start {WOB0:.0f} kg;"
           f" A={AMPLITUDE:.0f} kg, P={PERIOD:.0f} s, gamma={GAIN:.0f}")  # fmt: skip
@@ -178,6 +233,17 @@ def main() -> None:
         t0 = time.perf_counter()
         results = {kind: run_lab(kind, seed, args.lab_max_s) for kind in KINDS}
         print(_row(f"lab seed {seed}", results, time.perf_counter() - t0, 2), flush=True)
+    art3 = (("art3 A", FORMATION_A, 8000.0, 60.0), ("art3 AB", FORMATION_B, 13000.0, 90.0))
+    for label, formation, wob0, rpm0 in art3:
+        opt = art3_optimum(formation)
+        print(f"plant: Article 3 extended model, formation {formation.name}, MSE optimum {opt[0]:.1f} MPa at"
+              f" {opt[1]:.0f} kg / {opt[2]:.1f} rpm; start {wob0:.0f} kg / {rpm0:.0f} rpm"
+              f" ({'Sim 1' if label == 'art3 A' else 'A optimum, now in B'}); noise T {ART3_NOISE_T_NM:g} N.m,"
+              f" ROP {ART3_NOISE_ROP_M_H:g} m/h")  # fmt: skip
+        for seed in range(1, args.seeds + 1):
+            t0 = time.perf_counter()
+            results = {kind: run_art3(kind, seed, formation, wob0, rpm0, args.art3_max_s) for kind in KINDS}
+            print(_row(f"{label} seed {seed}", results, time.perf_counter() - t0, 0), flush=True)
 
 
 if __name__ == "__main__":

@@ -29,10 +29,13 @@ REPO = HERE.parent
 CAN_LIMIT_FPS = 7400
 #: Benchmark scripts that only wrap ``python -m gateway bench`` (run once, through the CLI).
 ALIASES = {"gateway_latency.py"}
+#: Wall-time bounds above ``--timeout`` for the long benchmarks (es_convergence: 5 seeds x 3 seekers
+#: x 4 plants, ~10 min on a quiet 2-core machine).
+LONG_TIMEOUTS_S: dict[str, float] = {"es_convergence.py": 3600.0}
 #: Extra arguments per benchmark for ``--quick``.
 QUICK_ARGS: dict[str, list[str]] = {
     "controller_step_cost.py": ["--steps", "2000"],
-    "es_convergence.py": ["--seeds", "1"],
+    "es_convergence.py": ["--seeds", "1", "--max-s", "6000", "--art3-max-s", "6000"],
     "simrig_rtf.py": ["--rig-seconds", "60"],
     "telemetry_recorder_cost.py": ["--rig-seconds", "300"],
     "lab_optimum.py": ["--seeds", "1"],
@@ -134,7 +137,8 @@ def es_rows(r: Run) -> list[Row]:
     rows = []
     num = r"([\d.]+|nan|inf) s \(base\s+([\d.]+) kg\)"
     tail = rf": proposed\s+{num}\s+classical\s+{num}\s+warm\s+{num}"
-    plants = (("Article 1 full scale", r"noisy seed \d+" + tail), ("Article 2 lab", r"lab seed \d+" + tail))
+    plants = (("Article 1 full scale", r"noisy seed \d+" + tail), ("Article 2 lab", r"lab seed \d+" + tail),
+              ("Article 3 formation A", r"art3 A seed \d+" + tail), ("Article 3 A -> B", r"art3 AB seed \d+" + tail))
     for plant, pattern in plants:
         runs = [tuple(float(x) for x in m) for m in re.findall(pattern, r.stdout)]
         if not runs:
@@ -199,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                                                 str(HERE / name)]
         argv_ = base + (QUICK_ARGS.get(name, []) if args.quick else [])
         print(f"\n## {name}: {' '.join(argv_[1:])}", flush=True)
-        runs[name] = r = run(name, argv_, args.timeout)
+        runs[name] = r = run(name, argv_, max(args.timeout, LONG_TIMEOUTS_S.get(name, 0.0)))
         print(r.stdout.rstrip())
         print(f"[{name}: exit {r.returncode}, {r.wall_s:.1f} s wall]", flush=True)
     rows: list[Row] = []

@@ -62,6 +62,9 @@ class StepTestConfig:
     torque_fraction: float = 0.9
     #: Upper WOB of the test, kg; None: the seeker's a-priori maximum minus amplitude and margin.
     wob_max_kg: float | None = None
+    #: WOB+RPM seeker: after the WOB stage, an RPM staircase of this step at the fitted WOB
+    #: (up first; down instead if the first step up is worse); 0 = WOB only.
+    rpm_step: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.step_kg > 0 and self.hold_s > 0 and 0 <= self.settle_s < self.hold_s and self.max_levels >= 2):
@@ -75,9 +78,9 @@ class StepTestConfig:
         return cls()
 
     @classmethod
-    def full_scale(cls) -> StepTestConfig:
+    def full_scale(cls, rpm_step: float = 0.0) -> StepTestConfig:
         """Full-scale rig (Article 1/3 plants, 1 s steps): 1000 kg steps of 120 s (60 s settling)."""
-        return cls(step_kg=1000.0, hold_s=120.0, settle_s=60.0, max_levels=12)
+        return cls(step_kg=1000.0, hold_s=120.0, settle_s=60.0, max_levels=12, rpm_step=rpm_step)
 
 
 @dataclass(frozen=True)
@@ -130,11 +133,22 @@ class WarmStart:
         self.levels: list[Level] = []
         self.start_wob_kg: float | None = None
         self.fitted_wob_kg: float | None = None
+        self.fitted_wob_kg_pending: float | None = None
         self.stop_reason = ""
         self._level_sp = float(seeker.wob0)
         self._t_in_level = 0.0
         self._acc: list[tuple[float, float, float]] = []
         self._state = SeekerState()
+        #: RPM stage (WOB+RPM seeker with ``rpm_step``): levels as (rpm, objective), the fit.
+        self.rpm_levels: list[tuple[float, float]] = []
+        self.fitted_rpm: float | None = None
+        self._rpm_stage = False
+        self._rpm_dir = 1.0
+        self._rpm0 = self._rpm
+        lim = seeker.config.limits  # type: ignore[attr-defined]
+        amp_rpm = float(getattr(seeker.config, "amplitude_rpm", 0.0))
+        self._rpm_lo = lim.rpm_min + amp_rpm + lim.margin_rpm
+        self._rpm_hi = lim.rpm_max - amp_rpm - lim.margin_rpm
 
     @property
     def testing(self) -> bool:
@@ -147,7 +161,9 @@ class WarmStart:
 
     @property
     def wob0(self) -> float:
-        return self.seeker.wob0 if not self.testing else self._level_sp
+        if not self.testing:
+            return self.seeker.wob0
+        return float(self.fitted_wob_kg_pending) if self._rpm_stage else self._level_sp  # type: ignore[arg-type]
 
     def objective(self, sample: Sample) -> float:
         return self.seeker.objective(sample)
@@ -161,6 +177,8 @@ class WarmStart:
             return self.seeker.step(sample, dt)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        if self._rpm_stage:
+            return self._rpm_step(sample, dt)
         c = self.config
         j = self.seeker.objective(sample)
         self._t_in_level += dt
@@ -176,6 +194,9 @@ class WarmStart:
             reason = self._stop_reason()
             if reason:
                 self._finish(reason)
+                if self._rpm_stage:
+                    w = float(self.fitted_wob_kg_pending)  # type: ignore[arg-type]
+                    return Setpoint(wob=w, rpm=self._rpm, wob0=w, rpm0=self._rpm)
                 return self.seeker.step(sample, dt)
             self._level_sp += c.step_kg
             self._t_in_level = 0.0
@@ -218,6 +239,51 @@ class WarmStart:
             slope = last.torque_nm / last.wob_kg if last.wob_kg > 0 else 0.0
         return last.torque_nm + max(slope, 0.0) * (wob_kg - last.wob_kg)
 
+    def _rpm_step(self, sample: Sample, dt: float) -> Setpoint:
+        """RPM staircase at the fitted WOB: hold, average J, move on until J gets worse."""
+        c = self.config
+        j = self.seeker.objective(sample)
+        self._t_in_level += dt
+        if self._t_in_level > c.settle_s and math.isfinite(j):
+            self._acc.append((sample.rpm, j, sample.torque))
+        if self._t_in_level >= c.hold_s - 1e-9:
+            if self._acc:
+                self.rpm_levels.append((self._rpm, float(np.mean([a[1] for a in self._acc]))))
+            self._acc.clear()
+            self._t_in_level = 0.0
+            nxt = self._next_rpm()
+            if nxt is None:
+                self._finish_rpm()
+                return self.seeker.step(sample, dt)
+            self._rpm = nxt
+        self._state = SeekerState(objective=j, t_avg=sample.torque)
+        w = float(self.fitted_wob_kg_pending)  # type: ignore[arg-type]
+        return Setpoint(wob=w, rpm=self._rpm, wob0=w, rpm0=self._rpm)
+
+    def _next_rpm(self) -> float | None:
+        sign = 1.0 if self._maximise else -1.0
+        lv = self.rpm_levels
+        if not lv or len(lv) >= self.config.max_levels:
+            return None
+        best = max(lv, key=lambda x: sign * x[1])
+        if len(lv) == 2 and best is lv[0] and self._rpm_dir > 0:
+            self._rpm_dir = -1.0  # up was worse: try down from the start
+            nxt = lv[0][0] - self.config.rpm_step
+        elif best is not lv[-1]:
+            return None
+        else:
+            nxt = self._rpm + self._rpm_dir * self.config.rpm_step
+        return nxt if self._rpm_lo - 1e-9 <= nxt <= self._rpm_hi + 1e-9 else None
+
+    def _finish_rpm(self) -> None:
+        pts = sorted(self.rpm_levels)
+        fitted = quadratic_optimum([p[0] for p in pts], [p[1] for p in pts], self._maximise,
+                                   self._rpm_lo, self._rpm_hi) if pts else self._rpm0
+        self.fitted_rpm = fitted
+        self._rpm_stage = False
+        self.fitted_wob_kg = self.fitted_wob_kg_pending
+        self.seeker.reset(wob0=self.fitted_wob_kg, rpm0=fitted)  # type: ignore[call-arg]
+
     def _finish(self, reason: str, exclude_sp: float | None = None) -> None:
         levels = [lv for lv in self.levels if lv.wob_sp_kg != exclude_sp]
         self.stop_reason = reason
@@ -231,6 +297,13 @@ class WarmStart:
                 fitted = min(fitted, max(lv.wob_sp_kg for lv in levels))
         else:
             fitted = min(max(self.start_wob_kg, self._lo_kg), self._hi_kg)
+        if self.config.rpm_step > 0.0 and hasattr(self.seeker, "rpm0") and exclude_sp is None:
+            # WOB+RPM: go on with the RPM staircase at the fitted WOB (still testing).
+            self.fitted_wob_kg_pending = fitted
+            self._rpm_stage = True
+            self._t_in_level = 0.0
+            self._acc.clear()
+            return
         self.fitted_wob_kg = fitted
         self.seeker.reset(wob0=fitted)
 
