@@ -157,3 +157,22 @@ def test_cli_warm_start_flags_reach_the_controller_and_the_bench(tmp_path: objec
     ctl = commands(BenchOptions(warm_start=True), Path(str(tmp_path)), can_port=1)["controller"]
     assert "--warm-start" in ctl
     assert "--warm-start" not in commands(BenchOptions(), Path(str(tmp_path)), can_port=1)["controller"]
+
+
+def test_rpm_stage_steps_rpm_at_the_fitted_wob_and_turns_down_when_up_is_worse() -> None:
+    seeker = WobRpmSeeker.article3(11000.0, 100.0, dt_s=1.0)
+    warm = WarmStart(seeker, StepTestConfig(step_kg=1000.0, hold_s=10.0, settle_s=5.0, rpm_step=10.0))
+    area = seeker._area_mm2
+    wob, rpm = warm.wob0, 100.0
+    for _ in range(400):
+        # convex bowl: minimum at 11200 kg and 82 rpm
+        mse = 100.0 + 1e-6 * (wob - 11200.0) ** 2 + 0.01 * (rpm - 82.0) ** 2
+        torque = (mse - wob * 9.81 / area) * 20.0 * area / (rpm * 2 * math.pi / 60.0 * 3600.0)
+        sp = warm.step(Sample(wob=wob, rpm=rpm, torque=torque, rop=20.0), 1.0)
+        wob, rpm = sp.wob, sp.rpm
+        if not warm.testing:
+            break
+    assert not warm.testing
+    assert [r for r, _ in warm.rpm_levels] == [100.0, 110.0, 90.0, 80.0, 70.0]
+    assert warm.fitted_rpm == pytest.approx(82.0, abs=0.5)
+    assert seeker.rpm0 == pytest.approx(warm.fitted_rpm) and seeker.wob0 == pytest.approx(warm.fitted_wob_kg)
