@@ -27,12 +27,13 @@ import zenoh.ext
 from gateway.canlink import BusFactory, CanLink
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
-from gateway.contract.codec import RigCodec, TxCounter
+from gateway.contract.codec import DecodedFrame, RigCodec, TxCounter
 from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, StepReply, pack
 from gateway.contract.states import GatewayState
 from gateway.control import ControlCore, CycleResult, DriveCommands
+from gateway.drives import make_profile
 from gateway.estop_path import EstopPath
 from gateway.health import Health
 from gateway.latch import EstopLatchFile
@@ -48,6 +49,8 @@ FRAME_LOG_LEVEL = 9
 MEAS_RATE_HZ = 50.0
 #: Frames the gateway itself transmits; seen on the bus they come from another node and are ignored.
 OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD", "STEP_ACK"})
+#: Status frames the drive profile provides (decoded from the DBC, or made from CiA 402 PDOs).
+DRIVE_STATUS_FRAMES = frozenset({"HOIST_STATUS", "TOPDRIVE_STATUS"})
 
 
 class Event(Enum):
@@ -88,6 +91,8 @@ class Gateway:
         self._lost_frames = False  # set by the CAN reader when the queue dropped a frame
         self.bus_description = bus_description
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
+        #: How the hoist and top drive are spoken to (``[drives] profile``): see gateway.drives.
+        self.drives = make_profile(cfg, self.codec, self.tx, self.link.send)
         self.latch = EstopLatchFile(latch_path) if latch_path is not None else None
         if self.latch is not None and self.latch.persisted:
             previous = self.latch.latched_at_start()
@@ -137,6 +142,7 @@ class Gateway:
             k.alive_controller, lambda sample: self._put(Event.CONTROLLER, sample.kind == zenoh.SampleKind.PUT),
             history=True))
         self._token = s.liveliness().declare_token(k.alive_gateway)
+        self.drives.start()
         if not threads:
             self.link.open_now()
             return
@@ -170,6 +176,7 @@ class Gateway:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._send_shutdown()
+        self.drives.stop()
         self.link.stop()
         for entity in [*self._declared, self._token, self._pub_meas, self._pub_state]:
             entity.undeclare()
@@ -286,6 +293,7 @@ class Gateway:
             handled += 1
         if not self.link.up:
             self.link.open_now()
+        self._tick_drives(time.monotonic())
         for _ in range(max_frames):
             msg = self.link.recv_now(0.0)
             if msg is None:
@@ -325,18 +333,29 @@ class Gateway:
             now = time.monotonic()
             if self.lockstep.holding:
                 self._lockstep_poll(now)
+            self._tick_drives(now)
             self._fallback_clock(now)
             if now >= next_state:
                 self.publish_state()
                 next_state = max(next_state + state_period, now)
 
+    def _tick_drives(self, now_mono: float) -> None:
+        """The drive profile's periodic frames (the CiA 402 heartbeat), sent from the control loop."""
+        for msg in self.drives.tick(now_mono):
+            self._send_msg("drive heartbeat", msg)
+
     def _handle_frame(self, msg: can.Message) -> None:
-        if self.lockstep.holding:  # lock-step: the rig's next step waits for the controller's reply
-            self._held.append(msg)
+        if self.lockstep.holding and not self.drives.wall_time_frame(msg.arbitration_id):
+            self._held.append(msg)  # lock-step: the rig's next step waits for the controller's reply
             return
         self.health.frames_rx += 1
         if msg.is_error_frame:
             self.health.error_frames += 1
+            return
+        if self.drives.owns(msg.arbitration_id):
+            now_mono = time.monotonic()
+            for frame in self.drives.on_frame(msg, now_mono):
+                self._ingest(frame, msg, now_mono)
             return
         try:
             frame = self.codec.decode_message(msg)
@@ -348,15 +367,19 @@ class Gateway:
             name = self.health.count_frame_error(e)
             logger.log(FRAME_LOG_LEVEL, "dropped frame 0x%03X (%s): %s", msg.arbitration_id, name, e)
             return
-        if frame.name in OWN_FRAMES:
+        if frame.name in OWN_FRAMES or (frame.name in DRIVE_STATUS_FRAMES and self.drives.name != "rigbus"):
             return
+        self._ingest(frame, msg, time.monotonic())
+
+    def _ingest(self, frame: DecodedFrame, msg: can.Message, now_mono: float) -> None:
+        self.core.drive_conditions = self.drives.conditions(now_mono)
         if frame.name == "RIG_CLOCK":
             lockstep = frame.signals.get("lockstep", 0) >= 0.5
-            self.lockstep.on_clock(lockstep, time.monotonic())
+            self.lockstep.on_clock(lockstep, now_mono)
             if lockstep and frame.signals["time"] < TIME_RESOLUTION_S / 2:
                 self._lockstep_hello(frame.signals["time"])
                 return  # a start-up clock frame is no rig step: the core never sees it
-            self.clock.on_clock_frame(time.monotonic())
+            self.clock.on_clock_frame(now_mono)
         else:
             bus_t = self.clock.bus_time(msg.timestamp)
             if bus_t is not None:
@@ -379,6 +402,7 @@ class Gateway:
         self._run_cycle()
 
     def _run_cycle(self) -> None:
+        self.core.drive_conditions = self.drives.conditions(time.monotonic())
         self._publish_cycle(self.core.cycle())
 
     def _publish_cycle(self, result: CycleResult, rig_step: bool = False) -> None:
@@ -398,10 +422,19 @@ class Gateway:
             gate.acked(meas.t, time.monotonic())
 
     def _send(self, commands: DriveCommands) -> None:
-        for name, signals in (("HOIST_CMD", commands.hoist), ("TOPDRIVE_CMD", commands.topdrive),
-                              ("PUMP_CMD", commands.pump)):
-            if signals is not None and self._send_frame(name, signals) is None:
+        if not self.link.up:
+            return
+        try:  # the drive profile encodes the hoist and top-drive parts; the pump stays on the DBC
+            frames = self.drives.encode(commands)
+        except (RigbusError, ValueError) as e:  # an encode error is our bug: never send a wrong frame
+            self.health.bus_errors["encode"] += 1
+            logger.error("drive commands not encoded (%s): %s", commands, e)
+            frames = []
+        for msg in frames:
+            if self._send_msg(f"0x{msg.arbitration_id:03X}", msg) is None:
                 return  # the link failed: the rest would fail too
+        if commands.pump is not None:
+            self._send_frame("PUMP_CMD", commands.pump)
 
     def _send_frame(self, name: str, signals: dict[str, Any]) -> bool | None:
         """Encode and send one frame: True if sent, False if not (link down, encode error), None if the send failed."""
@@ -409,6 +442,17 @@ class Gateway:
             return False
         try:
             msg = self.codec.encode_message(name, signals, self.tx.next(name))
+        except RigbusError as e:  # an encode error is our bug: never send a wrong frame
+            self.health.bus_errors["encode"] += 1
+            logger.error("%s not encoded (%s): %s", name, signals, e)
+            return False
+        return self._send_msg(name, msg)
+
+    def _send_msg(self, name: str, msg: can.Message) -> bool | None:
+        """Send one built frame: True if sent, False if the link is down, None if the send failed."""
+        if not self.link.up:
+            return False
+        try:
             self.link.send(msg)
             self.health.frames_tx += 1
             return True
@@ -417,10 +461,6 @@ class Gateway:
             logger.error("%s not sent: %s", name, e)
             self._handle_link(False, str(e))
             return None
-        except RigbusError as e:  # an encode error is our bug: never send a wrong frame
-            self.health.bus_errors["encode"] += 1
-            logger.error("%s not encoded (%s): %s", name, signals, e)
-        return False
 
     # --- lock-step (gateway/lockstep.py) -------------------------------------------------------
     def _lockstep_hello(self, t_s: float) -> None:

@@ -10,6 +10,7 @@ timeouts of ``--config FILE.toml``. ``bench`` measures the gateway's added laten
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import signal
@@ -37,6 +38,7 @@ from gateway.contract.cli_options import (
 from gateway.contract.errors import ConfigError, LinkError
 from gateway.contract.extras import MissingExtraError, extra_installed, missing_extra_message
 from gateway.contract.keys import validate_rig_id
+from gateway.drives.config import PROFILE_NAMES
 from gateway.latch import default_latch_path
 
 logger = logging.getLogger(__name__)
@@ -54,6 +56,10 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
                                                        "(default: the config file's, else sim0)")
     parser.add_argument("--config", metavar="FILE", default=None,
                         help="gateway TOML config (limits, gains, timeouts); example: deploy/rig/gateway.toml")
+    parser.add_argument("--drives", choices=PROFILE_NAMES, default=None,
+                        help="drive profile of the hoist and top drive: rigbus (rig.dbc frames) or cia402 "
+                             "(CANopen CiA 402 nodes, needs rigbus[cia402]); default: the config's [drives] "
+                             "profile, else rigbus")
     parser.add_argument("--record", metavar="FILE", default=None,
                         help="record every CAN frame received and sent (.blf, .asc, or any python-can log format)")
     parser.add_argument("--latch-file", metavar="FILE", default=None,
@@ -89,6 +95,8 @@ def gateway_config(args: argparse.Namespace) -> GatewayConfig:
     cfg = load_config(args.config) if args.config else GatewayConfig()
     if args.rig_id:
         cfg = cfg.with_rig_id(validate_rig_id(args.rig_id))
+    if args.drives:
+        cfg = dataclasses.replace(cfg, drives=dataclasses.replace(cfg.drives, profile=args.drives))
     return cfg
 
 

@@ -2,9 +2,9 @@
 
 Every value is a plain ``@dataclass`` field with its unit in the name. :func:`load_config`
 reads a TOML file whose tables mirror the dataclasses (``[limits]``, ``[autodriller]``,
-``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``, ``[lockstep]``); unknown tables or keys, wrong types
-and impossible values raise :class:`~gateway.contract.errors.ConfigError` so a typo never silently falls
-back to a default. ``deploy/rig/gateway.toml`` documents every key.
+``[timeouts]``, ``[safe_stop]``, ``[link]``, ``[publish]``, ``[lockstep]``, ``[drives]``); unknown
+tables or keys, wrong types and impossible values raise :class:`~gateway.contract.errors.ConfigError`
+so a typo never silently falls back to a default. ``deploy/rig/gateway.toml`` documents every key.
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ from typing import Any
 
 from gateway.contract.errors import ConfigError
 from gateway.contract.keys import DEFAULT_RIG_ID, validate_rig_id
-from gateway.contract.tomlconfig import NumberRule, TomlSchema
+from gateway.contract.tomlconfig import NumberRule, TomlSchema, read_toml
+from gateway.drives.config import DrivesConfig, drives_from_dict
 from gateway.lockstep import LockstepConfig
 
 
@@ -126,6 +127,7 @@ class GatewayConfig:
     pump: PumpConfig = field(default_factory=PumpConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
     lockstep: LockstepConfig = field(default_factory=LockstepConfig)  # only if the rig asks (RIG_CLOCK)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)  # [drives]: see gateway.drives.config
 
     def __post_init__(self) -> None:
         validate_rig_id(self.rig_id)
@@ -148,6 +150,7 @@ class GatewayConfig:
         for section in _SECTIONS:
             obj = getattr(self, section)
             out[section] = {f.name: getattr(obj, f.name) for f in fields(obj)}
+        out["drives"] = self.drives.as_dict()
         return out
 
 
@@ -171,9 +174,12 @@ SCHEMA = TomlSchema("gateway config", _SECTIONS, numbers=_NUMBERS)
 
 def config_from_dict(data: dict[str, Any]) -> GatewayConfig:
     """Build a :class:`GatewayConfig` from a parsed TOML document (strict)."""
-    return GatewayConfig(**SCHEMA.from_dict(data))
+    kwargs = SCHEMA.from_dict({k: v for k, v in data.items() if k != "drives"})
+    if "drives" in data:  # nested tables: gateway.drives.config reads them with the same strict loader
+        kwargs["drives"] = drives_from_dict(data["drives"])
+    return GatewayConfig(**kwargs)
 
 
 def load_config(path: str | Path) -> GatewayConfig:
     """Read and validate a gateway TOML config file."""
-    return GatewayConfig(**SCHEMA.load(path))
+    return config_from_dict(read_toml(path, SCHEMA.what))

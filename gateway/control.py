@@ -103,6 +103,8 @@ class ControlCore:
         self._since_cycle: set[str] = set()
         self._last_cycle_s: float | None = None
         self.meas_seq = 0
+        #: Stop conditions the drive profile reports (set by the bridge before each cycle).
+        self.drive_conditions: tuple[str, ...] = ()
 
     # --- inputs -------------------------------------------------------------------------------
     def ingest(self, frame: DecodedFrame) -> list[CycleResult]:
@@ -262,6 +264,7 @@ class ControlCore:
             rpm=td.get("rpm", 0.0),
             upper_limit=bool(io.get("upper_limit", 0)),
             loadcell_overload=bool(self.signals.get("LOADCELL", {}).get("overload", 0)),
+            drive_conditions=self.drive_conditions,
         )
 
     def cycle(self) -> CycleResult:

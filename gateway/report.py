@@ -75,5 +75,6 @@ def state_report(gw: Gateway, seq: int) -> dict[str, Any]:
         tare_kg=core.tare_kg,
         speed=core.speed,
         autodriller=asdict(core.autodriller.components),
-        extra={"lockstep": gw.lockstep.snapshot()},  # docs/gateway.md "Lock-step"
+        # docs/gateway.md "Lock-step", docs/drives.md "state/gateway drives"
+        extra={"lockstep": gw.lockstep.snapshot(), "drives": gw.drives.snapshot()},
     ).to_map()

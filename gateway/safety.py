@@ -52,6 +52,10 @@ class TopdriveAction(StrEnum):
     QUICK_STOP = "quick_stop"
 
 
+#: Conditions under which the safe stop spins the top drive down at once instead of keeping it turning.
+TOPDRIVE_CONDITIONS = ("status_timeout:TOPDRIVE", "topdrive_fault", "status_timeout:INTERLOCKS", "heartbeat:topdrive",
+                       "emcy:topdrive", "boot:topdrive")
+
 
 @dataclass(slots=True)
 class SafetyInputs:
@@ -71,6 +75,7 @@ class SafetyInputs:
     rpm: float = 0.0
     upper_limit: bool = False
     loadcell_overload: bool = False  # LOADCELL overload bit: the hook load is beyond the cell's range
+    drive_conditions: tuple[str, ...] = ()  # from the drive profile: heartbeat:<axis>, emcy:<axis>:0x..., boot:<axis>
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,6 +161,7 @@ class SafetySupervisor:
             cond.append(f"topdrive_fault:0x{inp.topdrive_fault:02X}")
         if inp.loadcell_overload:
             cond.append("loadcell:overload")
+        cond.extend(inp.drive_conditions)
         return cond
 
     def step(self, inp: SafetyInputs) -> SafetyDecision:
@@ -233,8 +239,7 @@ class SafetySupervisor:
             hoist = {SafeStopPhase.LIFT_OFF: HoistAction.LIFT, SafeStopPhase.HALT: HoistAction.QUICK_STOP}.get(
                 self.phase, HoistAction.HOLD)
             td = (TopdriveAction.SPIN_DOWN if self.phase in (SafeStopPhase.SPIN_DOWN, SafeStopPhase.DONE)
-                  or any(c.startswith(("status_timeout:TOPDRIVE", "topdrive_fault", "status_timeout:INTERLOCKS"))
-                         for c in self.conditions)
+                  or any(c.startswith(TOPDRIVE_CONDITIONS) for c in self.conditions)
                   else TopdriveAction.KEEP)
         else:  # ESTOP, LINK_LOST (nothing reaches the bus, the drives time out on their own)
             hoist, td = HoistAction.QUICK_STOP, TopdriveAction.QUICK_STOP

@@ -91,6 +91,7 @@ class BenchOptions:
     objective: str | None = None
     extra_controller_args: list[str] = field(default_factory=list)
     faults: list[str] = field(default_factory=list)  # simrig --fault specs, passed through
+    drives: str = "rigbus"  # drive profile of simrig and gateway (--drives rigbus|cia402)
     #: Shared Zenoh options passed on to every child (``-m``, ``--zenoh-config``, extra ``-e``...).
     zenoh_args: list[str] = field(default_factory=list)
     #: Live dashboard (``telemetry web --http``) address; None: no dashboard.
@@ -219,9 +220,11 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
     cmds = {
         "simrig": _python_m("simrig", "run", *sim_bus, *lockstep, "--speed", pace, "--formation", opts.formation,
                             "--founder" if physical else "--no-founder", "--seed", str(opts.seed),
-                            "--duration", rig_s, *(f"--fault={spec}" for spec in opts.faults)),
+                            "--duration", rig_s, "--drives", opts.drives,
+                            *(f"--fault={spec}" for spec in opts.faults)),
         "gateway": _python_m("gateway", "run", *gw_bus, "-l", ep, *zargs, "--rig-id", opts.rig_id,
-                             "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s),
+                             "--config", str(run_dir / "gateway.toml"), "--wall-duration", wall_s,
+                             "--drives", opts.drives),
         "recorder": _python_m("gateway.telemetry", "record", "--rig-id", opts.rig_id, "-e", ep, *zargs,
                               "--out", str(run_dir / "recording.mcap"), "--cmd", "--quiet", "--wall-duration", wall_s),
         "controller": _python_m("controller", "--log-level", "INFO", *ctl, *opts.extra_controller_args),
@@ -359,6 +362,9 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="controller objective (default: rop_mu_wob for wob, mse for wob_rpm)")
     p.add_argument("--formation-guard", action="store_true",
                    help="controller formation-change guard (try with --formation AB --wob0 28)")
+    p.add_argument("--drives", choices=("rigbus", "cia402"), default=d.drives,
+                   help="drive profile of the simrig and the gateway: rigbus (rig.dbc frames, default) or cia402 "
+                        "(CANopen CiA 402 drives, nodes 2 and 3)")
     p.set_defaults(func=bench_command)
     return p
 
@@ -377,7 +383,7 @@ def bench_command(ns: argparse.Namespace) -> int:
                         target_depth_m=ns.target_depth, out_dir=ns.out, endpoint=endpoint, rig_id=ns.rig_id,
                         seed=ns.seed, can=ns.can, faults=list(ns.fault), zenoh_args=child_zenoh_args(ns),
                         warm_start=ns.warm_start, formation_guard=ns.formation_guard, lockstep=ns.lockstep,
-                        web=ns.web, objective=ns.objective)
+                        web=ns.web, objective=ns.objective, drives=ns.drives)
     FaultSchedule.parse(opts.faults)  # a bad spec is a one-line error before any process starts
     if not ns.lockstep and ns.speed is not None and not math.isfinite(ns.speed):
         raise ConfigError("--speed max needs lock-step (drop --no-lockstep)")

@@ -14,7 +14,8 @@ import logging
 import math
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import can
 from can.cli import create_bus_from_namespace
@@ -33,7 +34,12 @@ from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 from simrig.sweep import add_sweep_parser
 
+if TYPE_CHECKING:
+    from simrig.cia402_rig import Cia402Drives
+
 logger = logging.getLogger(__name__)
+#: ``--drives`` choices (the gateway's ``[drives] profile`` names).
+DRIVE_PROFILES = ("rigbus", "cia402")
 
 #: Default bind address of ``--serve-can`` (simrig.canserver.DEFAULT_HOST; that module needs [desk]).
 DEFAULT_CAN_HOST = "127.0.0.1"
@@ -55,6 +61,7 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ign
         description="Run the simulated Drillbotics lab rig as a CAN node speaking gateway/contract/rig.dbc: "
                     "50 Hz rig steps, measurement frames at their DBC cycle times, RIG_CLOCK every step.")
     add_can_arguments(parser)
+    add_drives_argument(parser)
     parser.add_argument("--serve-can", metavar="HOST:PORT", default=None,
                         help="host a python-can-remote server on its own virtual bus (for machines without "
                              f"kernel CAN; needs rigbus[desk]); HOST defaults to {DEFAULT_CAN_HOST}, PORT 0 picks "
@@ -118,6 +125,25 @@ def close_bus(bus: can.BusABC) -> None:
         can.BusABC.shutdown(bus)  # mark it shut down so its __del__ does not try again
 
 
+def add_drives_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--drives", choices=DRIVE_PROFILES, default="rigbus",
+                        help="how the hoist and top drive speak: rigbus (rig.dbc HOIST_/TOPDRIVE_ frames, default) "
+                             "or cia402 (CANopen CiA 402 slaves, nodes 2 and 3, EDS in simrig/eds; needs "
+                             "rigbus[cia402])")
+
+
+def make_drives(profile: str, bus: can.BusABC, rig: LabRig,
+                sdo_bus: Callable[[], can.BusABC]) -> Cia402Drives | None:
+    """The emulated CiA 402 drives for ``--drives cia402`` (None for rigbus); SDO on a second bus."""
+    if profile != "cia402":
+        return None
+    try:
+        from simrig.cia402_rig import Cia402Drives
+    except ImportError as e:
+        raise ConfigError(f"--drives cia402 needs {e.name}: pip install 'rigbus[cia402]'") from e
+    return Cia402Drives(bus, rig, sdo_bus=sdo_bus())
+
+
 def run_command(ns: argparse.Namespace) -> int:
     """``simrig run``: build the rig and bus, pace the node until the duration or a signal."""
     bus_options = {"interface", "channel"} & set(vars(ns))
@@ -143,7 +169,9 @@ def run_command(ns: argparse.Namespace) -> int:
     if not ns.lockstep and not math.isfinite(ns.speed):
         raise ConfigError("--speed max needs --lockstep (a free-running rig needs a finite pace)")
     stop = threading.Event()
-    node = SimRigNode(bus, rig, speed=ns.speed, faults=faults)
+    drives = make_drives(ns.drives, bus, rig, lambda: can.Bus(interface="virtual", channel=server.channel)
+                         if server is not None else create_bus_from_namespace(ns))
+    node = SimRigNode(bus, rig, speed=ns.speed, faults=faults, drives=drives)
     runner = LockstepRunner(node, ack_timeout_s=ns.ack_timeout) if ns.lockstep else None
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -160,6 +188,8 @@ def run_command(ns: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if drives is not None:
+            drives.close()
         close_bus(bus)
         if server is not None:
             server.stop()

@@ -34,6 +34,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import can
 
@@ -42,6 +43,9 @@ from gateway.contract.errors import ConfigError, FrameError, LinkError
 from gateway.contract.rigclock import wrap_time_s
 from simrig.faults import FaultAction, FaultSchedule
 from simrig.plant import LabRig
+
+if TYPE_CHECKING:
+    from simrig.cia402_rig import Cia402Drives
 
 try:  # python-can-remote raises its own exceptions when the websocket dies
     from can_remote.protocol import RemoteError
@@ -107,7 +111,7 @@ class SimRigNode:
     STATUS = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL", "PUMP_STATUS")
 
     def __init__(self, bus: can.BusABC, rig: LabRig, codec: RigCodec | None = None, speed: float = 1.0,
-                 faults: FaultSchedule | None = None) -> None:
+                 faults: FaultSchedule | None = None, drives: Cia402Drives | None = None) -> None:
         if not speed > 0.0:
             raise ConfigError(f"speed must be > 0, got {speed}")
         self.bus = bus
@@ -137,6 +141,8 @@ class SimRigNode:
         self._reset_bit = {"HOIST_CMD": False, "TOPDRIVE_CMD": False}
         self._last_pump_t: float | None = None
         self._last_link_log_t = -float("inf")
+        #: ``--drives cia402``: hoist and top drive are CiA 402 slaves instead of HOIST_/TOPDRIVE_ frames.
+        self.drives = drives
 
     @property
     def rig_time_s(self) -> float:
@@ -165,6 +171,8 @@ class SimRigNode:
         self._watchdogs(t)
         if self.faults:
             self._apply_faults(t)
+        if self.drives is not None:
+            self.drives.step()
         self.rig.step(self.STEP_S)
         self._transmit()
         self.steps += 1
@@ -187,6 +195,9 @@ class SimRigNode:
         frames that are not commands (another node's status) are counted and ignored.
         """
         self.counters.rx_frames += 1
+        if self.drives is not None and self.drives.owns(msg.arbitration_id):
+            self.drives.notify(msg)  # CANopen: NMT, SDO, RPDO, the master's heartbeat
+            return None
         try:
             frame = self.codec.decode_message(msg)
             name = self._cmd_ids.get(frame.frame_id)
@@ -302,10 +313,11 @@ class SimRigNode:
         if n % due["PUMP_STATUS"] == 0:
             frames.append(("PUMP_STATUS", {"flow": s.flow_lpm, "pressure": s.pressure_bar,
                                            "state": int(s.pump_state)}))
-        if n % due["HOIST_STATUS"] == 0:
+        cia402 = self.drives is not None  # then the CiA 402 TPDOs carry the drive status
+        if n % due["HOIST_STATUS"] == 0 and not cia402:
             frames.append(("HOIST_STATUS", {"position": s.block_pos_m, "velocity": s.hoist_vel_m_s,
                                             "state": int(s.hoist_state), "fault": int(s.hoist_fault)}))
-        if n % due["TOPDRIVE_STATUS"] == 0:
+        if n % due["TOPDRIVE_STATUS"] == 0 and not cia402:
             frames.append(("TOPDRIVE_STATUS", {"rpm": s.rpm, "torque": s.torque_nm,
                                                "state": int(s.topdrive_state), "fault": int(s.topdrive_fault)}))
         if n % due["LOADCELL"] == 0:
@@ -315,6 +327,9 @@ class SimRigNode:
             if faults and faults.silenced(name, s.t_s):
                 continue
             self._send(name, signals, s.t_s)
+        if self.drives is not None:  # the CiA 402 TPDOs carry the drive status instead
+            self.drives.transmit(silent={n for n in ("HOIST_STATUS", "TOPDRIVE_STATUS")
+                                         if faults and faults.silenced(n, s.t_s)})
 
     def send_frame(self, name: str, signals: dict[str, float]) -> None:
         """Send one frame now, stamped with the current rig time (range-clamped like every frame)."""

@@ -89,6 +89,7 @@ class LabRig:
         self._td_latched = 0
         self._hoist_estop = False
         self._td_estop = False
+        self._td_quick = False
         self._td_live = 0
         self._upper = self._pos <= 0.0
         self._lower = self._pos >= cfg.travel_m
@@ -113,6 +114,10 @@ class LabRig:
 
     def enable_topdrive(self, enabled: bool) -> None:
         self._td_enable = bool(enabled)
+
+    def quick_stop_topdrive(self, active: bool) -> None:
+        """A disabled top drive stops at the e-stop deceleration instead of ramping (CiA 402 quick stop)."""
+        self._td_quick = bool(active)
 
     def enable_pump(self, enabled: bool) -> None:
         self._pump_enable = bool(enabled)
@@ -273,7 +278,8 @@ class LabRig:
             rpm *= self._k_collapse  # the motor cannot turn the loaded bit: RPM collapses
             torque = 0.0
         else:
-            rate = cfg.estop_decel_rpm_s if state is DriveState.ESTOP else cfg.topdrive_ramp_down_rpm_s
+            quick = state is DriveState.ESTOP or self._td_quick
+            rate = cfg.estop_decel_rpm_s if quick else cfg.topdrive_ramp_down_rpm_s
             step_max = rate * dt_s
             rpm -= min(max(rpm, -step_max), step_max)
             torque = rock.torque_nm(self._wob, rpm) if rpm != 0.0 else 0.0

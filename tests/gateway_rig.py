@@ -9,6 +9,7 @@ sends commands and collects ``meas`` / ``state/gateway``. One :meth:`RigHarness.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 import uuid
@@ -32,9 +33,22 @@ from gateway.contract.payloads import (
     TopdriveCommand,
     telemetry,
 )
+from simrig.cia402_drive import DriveQuirks
+from simrig.cia402_rig import Cia402Drives
 from simrig.node import SimRigNode
 from simrig.plant import LabRig, LabRigConfig
 from tests.support.ports import free_port
+
+#: Heartbeat timing of the CiA 402 harness runs: generous, since the harness steps rig time as fast
+#: as it can and a loaded machine may pause it for a while (the heartbeat tests set their own).
+HARNESS_CONSUMER_MS = 2000
+
+
+def with_profile(cfg: GatewayConfig, profile: str) -> GatewayConfig:
+    """``cfg`` with drive profile ``profile`` (cia402: wall-clock heartbeats the harness cannot starve)."""
+    c402 = dataclasses.replace(cfg.drives.cia402, consumer_heartbeat_ms=HARNESS_CONSUMER_MS,
+                               heartbeat_timeout_s=HARNESS_CONSUMER_MS / 1000.0)
+    return dataclasses.replace(cfg, drives=dataclasses.replace(cfg.drives, profile=profile, cia402=c402))
 
 
 class Relay:
@@ -63,8 +77,11 @@ class RigHarness:
     """Simulated rig + gateway + client, all in this process, driven step by step."""
 
     def __init__(self, cfg: GatewayConfig | None = None, rig_config: LabRigConfig | None = None, seed: int = 0,
-                 relay: bool = False, latch_path: str | None = None) -> None:
+                 relay: bool = False, latch_path: str | None = None, drives: str | None = None,
+                 quirks: dict[str, DriveQuirks] | None = None, wait_ready: bool = True) -> None:
         self.cfg = cfg or GatewayConfig()
+        if drives is not None and drives != self.cfg.drives.profile:
+            self.cfg = with_profile(self.cfg, drives)
         self.keys = RigKeys(self.cfg.rig_id)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.gw_session = zenoh.open(make_config(listen=[endpoint]))
@@ -73,7 +90,13 @@ class RigHarness:
         gw_channel = f"rigbus-test-{uuid.uuid4().hex[:12]}" if relay else rig_channel
         self.relay = Relay(rig_channel, gw_channel) if relay else None
         self.node_bus = can.Bus(interface="virtual", channel=rig_channel)
-        self.node = SimRigNode(self.node_bus, LabRig(rig_config, rng=seed))
+        rig = LabRig(rig_config, rng=seed)
+        self.cia402 = self.cfg.drives.profile == "cia402"
+        self.drives = None
+        if self.cia402:  # SDO served at once on a bus of its own, as a real drive does (see Cia402Drives)
+            sdo_bus = can.Bus(interface="virtual", channel=rig_channel)
+            self.drives = Cia402Drives(self.node_bus, rig, quirks, sdo_bus)
+        self.node = SimRigNode(self.node_bus, rig, drives=self.drives)
         self.gateway = Gateway(self.cfg, self.gw_session, lambda: can.Bus(interface="virtual", channel=gw_channel),
                                latch_path=latch_path)
         self.meas: list[Measurement] = []
@@ -90,6 +113,19 @@ class RigHarness:
             self.step(1)
             time.sleep(0.002)
         assert self.meas, "no meas reached the client"
+        if self.cia402 and wait_ready:
+            self.wait_drives_ready()
+
+    def wait_drives_ready(self, timeout_s: float = 30.0) -> None:
+        """CiA 402: step (in wall time, the boot runs on its own threads) until both drives are enabled."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            axes = self.gateway.drives.snapshot()
+            if all(axes[a]["state"] == "OPERATION_ENABLED" for a in ("hoist", "topdrive")) and self.state == "IDLE":
+                return
+            self.step(1)
+            time.sleep(0.002)
+        raise AssertionError(f"CiA 402 drives not ready: {self.gateway.drives.snapshot()}, state {self.state}")
 
     # --- zenoh side -----------------------------------------------------------------------------
     def _on_meas(self, sample: zenoh.Sample) -> None:
@@ -196,6 +232,8 @@ class RigHarness:
         for sub in self._subs:
             sub.undeclare()
         self.gateway.stop()
+        if self.drives is not None:
+            self.drives.close()
         self.node_bus.shutdown()
         if self.relay is not None:
             self.relay.shutdown()

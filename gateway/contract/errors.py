@@ -12,6 +12,7 @@
      |    +-- MeasurementError            a measurement sample that cannot be used (NaN/inf)
      +-- ConfigError (ValueError)         a bad rig or Zenoh configuration
      +-- LinkError (ConnectionError)      the CAN link is down
+     +-- DriveError                       a CiA 402 drive failed to boot / an SDO timed out or aborted
 """
 
 from __future__ import annotations
@@ -63,3 +64,11 @@ class ConfigError(RigbusError, ValueError):
 
 class LinkError(RigbusError, ConnectionError):
     """The CAN link is lost (server gone, interface down, send failed)."""
+
+
+class DriveError(RigbusError):
+    """A CiA 402 drive did not boot or answer: names the axis, the node and the object index."""
+
+    def __init__(self, message: str, index: int | None = None) -> None:
+        super().__init__(message)
+        self.index = index
