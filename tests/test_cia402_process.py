@@ -16,13 +16,13 @@ from pathlib import Path
 import canopen
 import numpy as np
 import pytest
-from gateway_rig import free_port
 from test_gateway_process import Client, gateway_args, spawn, stop, wait_port
 
 from gateway.contract.p402 import State402, decode_statusword
 from gateway.contract.payloads import HoistMode
 from gateway.drives.config import Cia402Config
 from simrig.cia402_rig import eds_path
+from tests.support.ports import free_port
 
 pytestmark = pytest.mark.slow
 
@@ -79,7 +79,7 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
             assert abs(r["3:606C"] / 10.0 - 200.0) < 10.0  # 0.1 rpm units
 
         # SIGKILL: no goodbye frames, no heartbeat. The master times the drives.
-        gw.send_signal(signal.SIGKILL)
+        gw.send(signal.SIGKILL)
         t_kill = time.monotonic()
         stopped_s: dict[int, float] = {}
         while len(stopped_s) < 2 and time.monotonic() - t_kill < 5.0:
@@ -100,4 +100,4 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
         if gw is not None:
             stop(gw)
         stop(sim)
-    assert "EMCY 0x8130" in (tmp_path / "simrig.log").read_text()  # the drives reported the heartbeat loss
+    assert "EMCY 0x8130" in sim.log()  # the drives reported the heartbeat loss
