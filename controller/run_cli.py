@@ -30,7 +30,7 @@ from controller.runconfig import (
     load_config,
 )
 from gateway.contract.cli_options import add_zenoh_arguments, make_config, positive_float, resolve_config_file
-from gateway.contract.errors import ConfigError
+from gateway.contract.errors import ConfigError, LinkError
 from gateway.contract.keys import RigKeys
 
 logger = logging.getLogger(__name__)
@@ -142,6 +142,12 @@ def run_command(args: argparse.Namespace) -> int:
             restore()
     logger.warning("controller finished in %s (%s), WOB0 %.2f kg, halts %d", status.phase.name, status.reason,
                    status.wob0_kg, status.halts)
+    if status.phase is Phase.WAIT_GATEWAY:
+        # Started, but no gateway ever answered: a wrong endpoint or rig id, or no gateway running.
+        where = ", ".join(args.connect or cfg.zenoh.connect) or resolve_config_file(args.zenoh_config,
+                                                                                  cfg.zenoh.config_file)
+        raise LinkError(f"never reached the gateway of rig {cfg.rig_id} via {where or DEFAULT_CONNECT} "
+                        f"({status.reason}): is it running, with this rig id?")
     return 0 if status.phase is Phase.DONE else EXIT_NOT_DONE
 
 

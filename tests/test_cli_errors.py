@@ -51,6 +51,7 @@ BAD_INVOCATIONS: list[tuple[str, list[str], dict[str, str]]] = [
     ("controller-config-missing", ["controller", "run", "--config", "{missing_toml}"], {}),
     ("controller-unknown-preset", ["controller", "run", "--preset", "nope"], {}),
     ("controller-bad-endpoint", ["controller", "run", "-e", "tcp/localhost"], {}),
+    ("controller-no-gateway-there", ["controller", "run", "--start", "-e", "{nothing}", "--wall-duration", "2"], {}),
     ("controller-reproduce-unknown-article", ["controller", "reproduce", "article9"], {}),
     ("simrig-unknown-formation", ["simrig", "run", "-i", "virtual", "-c", "x", "--formation", "Z"], {}),
     ("simrig-negative-duration", ["simrig", "run", "-i", "virtual", "-c", "x", "--duration", "-1"], {}),
