@@ -8,6 +8,9 @@ state, 2 Hz gateway state, contract payloads), then times, in the same run:
 * recorder path without Zenoh: ``telemetry()`` decode + ``get_seq`` + ``SequenceTracker.observe``
   + the same write (what ``Recorder.on_sample`` does per sample);
 * gap accounting alone (``SequenceTracker.observe``);
+* the MCAP writer (the default format: JSON encoding, zstd chunks closed every 50 records, i.e.
+  1 s of 50 Hz ``meas`` as the recorder's ``flush_interval_s`` does) with the same accounting,
+  and reading the MCAP back;
 * reading the file back, ``export_csv`` and ``plot_recording`` of the whole run.
 
 ``--zenoh`` adds an end-to-end figure: a peer publishes ``meas`` as fast as it can (BLOCK) to a
@@ -25,6 +28,7 @@ from pathlib import Path
 
 from gateway.contract.payloads import ENCODING, Measurement, get_seq, pack, telemetry
 from gateway.telemetry.export import export_csv
+from gateway.telemetry.mcap_writer import McapRecordingWriter
 from gateway.telemetry.plot import plot_recording
 from gateway.telemetry.reader import read_recording
 from gateway.telemetry.recording import Record, RecordingHeader, RecordKind
@@ -70,6 +74,18 @@ def time_write(records: list[Record], path: Path, account: bool) -> float:
     if account:
         assert tracker.total_gaps == 0, "synthetic run must have no gaps"
     return elapsed
+
+
+def time_write_mcap(records: list[Record], path: Path, flush_every: int = 50) -> float:
+    tracker = SequenceTracker()
+    t0 = time.perf_counter()
+    with McapRecordingWriter(path, RecordingHeader("sim0", 0.0)) as w:
+        for i, r in enumerate(records, 1):
+            tracker.observe(r.key, r.source or "?", get_seq(telemetry(r.payload)))
+            w.write(r)
+            if i % flush_every == 0:
+                w.flush()
+    return time.perf_counter() - t0
 
 
 def time_tracker(records: list[Record]) -> float:
@@ -144,7 +160,16 @@ def main() -> int:
         print(f"{'recorder path: decode + gaps + write':<44} {full_s / n * 1e6:>10.2f} {full_s / plain_s:>7.2f}")
         print(f"{'gap accounting alone (observe)':<44} {track_s / n * 1e6:>10.2f} {track_s / plain_s:>7.2f}")
         print(f"{'read back':<44} {read_s / read_n * 1e6:>10.2f} {read_s / plain_s:>7.2f}")
-        print(f"recorder CPU per hour of rig time: {full_s * 3600 / args.rig_seconds:.1f} s")
+        mcap_s = time_write_mcap(records, base / "full.mcap")
+        mcap_size = os.path.getsize(base / "full.mcap")
+        t0 = time.perf_counter()
+        mcap_n = sum(1 for _ in read_recording(base / "full.mcap"))
+        mcap_read_s = time.perf_counter() - t0
+        print(f"{'MCAP recorder path: decode + gaps + write':<44} {mcap_s / n * 1e6:>10.2f} {mcap_s / plain_s:>7.2f}")
+        print(f"{'MCAP read back':<44} {mcap_read_s / mcap_n * 1e6:>10.2f} {mcap_read_s / plain_s:>7.2f}")
+        print(f"MCAP file: {mcap_size / 1e6:.1f} MB ({mcap_size / size:.2f} of the .rbrec)")
+        print(f"recorder CPU per hour of rig time: {full_s * 3600 / args.rig_seconds:.1f} s (.rbrec), "
+              f"{mcap_s * 3600 / args.rig_seconds:.1f} s (MCAP)")
         print(f"export_csv: {rows} rows in {export_s:.1f} s; plot_recording: {plot_s:.1f} s")
         if args.zenoh:
             elapsed, got, gaps = zenoh_end_to_end(args.zenoh_samples, base / "zenoh.rbrec")

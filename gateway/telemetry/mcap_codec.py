@@ -66,21 +66,22 @@ class McapMessage:
 
 
 def _json_bytes(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    # check_circular off: a msgpack map cannot be circular, and the check costs per sample.
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, check_circular=False).encode()
 
 
-def json_map(payload: bytes) -> dict[str, Any] | None:
-    """The msgpack map in ``payload`` if it is one with string keys that JSON can hold, else None."""
+def json_map(payload: bytes) -> tuple[dict[str, Any], bytes] | None:
+    """The msgpack map in ``payload`` and its JSON, if it is a map with string keys that JSON can
+    hold (no bytes, NaN, inf or ext types), else None. One decode and one encode per sample."""
     if len(payload) > MAX_TELEMETRY_BYTES:
         return None
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
         if not isinstance(obj, dict):
             return None
-        _json_bytes(obj)  # bytes, NaN, inf or ext types: not JSON
+        return obj, _json_bytes(obj)
     except (ValueError, TypeError, RecursionError):
         return None
-    return obj
 
 
 def _ns(seconds: float) -> int:
@@ -92,16 +93,17 @@ def to_message(record: Record) -> McapMessage:
     log_ns = _ns(record.recv_wall_s)
     kind = record.kind
     if kind in (RecordKind.PUT, RecordKind.REPLY):
-        obj = json_map(record.payload)
-        if obj is None:
+        decoded = json_map(record.payload)
+        if decoded is None:
             body = {"key": record.key, "payload_b64": base64.b64encode(record.payload).decode(),
                     "encoding": record.encoding}
             return McapMessage(RAW_TOPIC, "raw", _json_bytes(body), log_ns, log_ns)
+        obj, data = decoded
         t, seq = obj.get("t"), obj.get("seq")
         rig_ns = (_ns(t) if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t >= 0
                   else log_ns)
         sequence = seq % _SEQ_MOD if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0 else 0
-        return McapMessage(record.key, kind.value, _json_bytes(obj), log_ns, rig_ns, sequence)
+        return McapMessage(record.key, kind.value, data, log_ns, rig_ns, sequence)
     if kind in (RecordKind.ALIVE, RecordKind.DEAD):
         return McapMessage(record.key, "alive", _json_bytes({"alive": kind is RecordKind.ALIVE}), log_ns, log_ns)
     if kind is RecordKind.DELETE:
