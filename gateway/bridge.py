@@ -16,6 +16,7 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -71,8 +72,11 @@ class Gateway:
 
     def __init__(self, cfg: GatewayConfig, session: zenoh.Session, bus_factory: BusFactory,
                  codec: RigCodec | None = None, record_path: str | None = None, bus_description: str = "",
-                 latch_path: str | Path | None = None) -> None:
+                 latch_path: str | Path | None = None, monotonic: Callable[[], float] = time.monotonic) -> None:
         self.cfg = cfg
+        #: The gateway's own clock for the core (``now_mono_s``); tests that step a rig by hand pass
+        #: a clock that advances with their steps, so a slow test machine is not a slow rig.
+        self.monotonic = monotonic
         self.session = session
         self.codec = codec if codec is not None else RigCodec()
         vmin, vmax = self.codec.signal_range("HOIST_CMD", "velocity_setpoint")
@@ -334,7 +338,7 @@ class Gateway:
             if self.lockstep.holding:
                 self._lockstep_poll(now)
             self._tick_drives(now)
-            self._fallback_clock(now)
+            self._fallback_clock(self.monotonic())
             if now >= next_state:
                 self.publish_state()
                 next_state = max(next_state + state_period, now)
@@ -379,12 +383,15 @@ class Gateway:
             if lockstep and frame.signals["time"] < TIME_RESOLUTION_S / 2:
                 self._lockstep_hello(frame.signals["time"])
                 return  # a start-up clock frame is no rig step: the core never sees it
-            self.clock.on_clock_frame(now_mono)
         else:
             bus_t = self.clock.bus_time(msg.timestamp)
             if bus_t is not None:
                 self.core.advance_time(max(self.core.rig_time_s or 0.0, bus_t))
-        for result in self.core.ingest(frame):
+        now = self.monotonic()
+        results = self.core.ingest(frame, now)
+        if frame.name == "RIG_CLOCK":  # judged by the core's clock guard: a frozen clock paces nothing
+            self.clock.on_clock_frame(now, self.core.clock_guard.trusted)
+        for result in results:
             self._publish_cycle(result, rig_step=True)
 
     def _fallback_clock(self, now_mono: float) -> None:
@@ -395,15 +402,16 @@ class Gateway:
         """
         if not self.lockstep.clock_expected(now_mono):
             return
-        step_s = self.clock.timer_step(now_mono, self.core.speed)
+        # Extrapolated at the guard's bounded speed: a clock that died declaring speed 0 still times out.
+        step_s = self.clock.timer_step(now_mono, self.core.clock_guard.speed_eff)
         if step_s is None or self.core.rig_time_s is None:
             return
         self.core.advance_time(self.core.rig_time_s + step_s)
-        self._run_cycle()
+        self._run_cycle(now_mono)
 
-    def _run_cycle(self) -> None:
+    def _run_cycle(self, now_mono: float) -> None:
         self.core.drive_conditions = self.drives.conditions(time.monotonic())
-        self._publish_cycle(self.core.cycle())
+        self._publish_cycle(self.core.cycle(now_mono))
 
     def _publish_cycle(self, result: CycleResult, rig_step: bool = False) -> None:
         commands, meas = result
@@ -420,6 +428,8 @@ class Gateway:
         if rig_step and gate.active and gate.started and meas is not None \
                 and self._send_frame("STEP_ACK", {"time": meas.t}):
             gate.acked(meas.t, time.monotonic())
+            # Held for the controller: the rig waits for us, so this is no time of the rig's.
+            self.core.clock_guard.set_held(gate.holding, self.monotonic())
 
     def _send(self, commands: DriveCommands) -> None:
         if not self.link.up:
@@ -490,11 +500,12 @@ class Gateway:
     def _release_held(self) -> None:
         """Let the held frames through, in order (a cycle among them may start the next hold)."""
         held, self._held = self._held, []
+        self.core.clock_guard.set_held(False, self.monotonic())
         for msg in held:
             self._handle_frame(msg)
 
     def _handle_command(self, kind: CommandKind, data: bytes) -> None:
-        verdict = self.core.on_command(kind, data)
+        verdict = self.core.on_command(kind, data, self.monotonic())
         if kind in self._handled_seq and verdict.command is not None:
             self._handled_seq[kind] = verdict.command.seq
         if not verdict.accepted:
@@ -521,7 +532,7 @@ class Gateway:
         else:
             self.health.bus_errors["link_lost"] += 1
             self.health.outage_started(wall_s, cause)
-        self.core.set_link(up)
+        self.core.set_link(up, self.monotonic())
         self.publish_state()
 
     def _handle_tare(self, query: zenoh.Query) -> None:

@@ -4,7 +4,9 @@ Pure: :meth:`CommandGate.check` takes the raw payload and the rig time ``now_s``
 Rules (rig seconds, see :class:`~gateway.config.Timeouts`):
 
 * malformed (not msgpack, missing/wrong-typed field, unknown mode, NaN/inf) -> ``malformed``
-* ``t < now_s - command_ttl_s`` -> ``stale``; ``t > now_s + future_tolerance_s`` -> ``future``
+* ``t < now_s - command_ttl_s`` -> ``stale``, also when the gateway's own clock says so (the caller
+  passes ``own_age_s``: a frozen or stopped rig clock cannot keep a command fresh);
+  ``t > now_s + future_tolerance_s`` -> ``future``
 * ``seq`` not greater than the last accepted ``seq`` of the same key -> ``out_of_order``.
   A new stream (a publisher restarted, seq from 0) is accepted once the old stream is dead:
   no command accepted on that key for ``watchdog_s``, or the gateway went through a stop
@@ -21,6 +23,7 @@ clamp is reported so it can be counted.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
@@ -92,8 +95,13 @@ class CommandGate:
         self._last_accept_s.clear()
         self._epoch_s = now_s
 
-    def check(self, kind: CommandKind, data: bytes | bytearray | memoryview, now_s: float | None) -> Verdict:
-        """Parse and judge one command payload received at rig time ``now_s``."""
+    def check(self, kind: CommandKind, data: bytes | bytearray | memoryview, now_s: float | None,
+              own_age_s: Callable[[float], float | None] | None = None) -> Verdict:
+        """Parse and judge one command payload received at rig time ``now_s``.
+
+        ``own_age_s(t)``: the age of rig time ``t`` by the gateway's own clock, rig seconds (None:
+        no bound); the TTL holds in it too, so a rig clock that stops cannot keep a command fresh.
+        """
         try:
             command = _PARSERS[kind](data)
         except PayloadError as e:
@@ -105,6 +113,11 @@ class CommandGate:
             return Verdict(kind, command, RejectReason.NO_CLOCK, "no rig time received yet")
         if not safe_direction:
             age_s = now_s - command.t
+            own = own_age_s(command.t) if own_age_s is not None else None
+            if own is not None and own > self.timeouts.command_ttl_s and own > age_s:
+                return Verdict(kind, command, RejectReason.STALE,
+                               f"t={command.t:.3f} s is {own:.3f} s old by the gateway's own clock "
+                               f"(ttl {self.timeouts.command_ttl_s} s; rig clock says {age_s:.3f} s)")
             if age_s > self.timeouts.command_ttl_s:
                 return Verdict(kind, command, RejectReason.STALE,
                                f"t={command.t:.3f} s is {age_s:.3f} s old (ttl {self.timeouts.command_ttl_s} s)")

@@ -83,6 +83,18 @@ class LinkConfig:
 
 
 @dataclass(frozen=True)
+class RigClockConfig:
+    """Trust in RIG_CLOCK, judged against the gateway's own monotonic clock (``gateway/clockguard.py``)."""
+
+    min_speed: float = 0.1  # a declared speed below this (0 included) -> rig_clock:speed
+    max_speed: float = 100.0  # ... above this -> rig_clock:speed; also the most own-time timeouts are shortened by
+    frozen_after_s: float = 0.1  # wall: frames keep coming, their time stood still this long -> rig_clock:frozen
+    silent_after_s: float = 0.5  # wall: no RIG_CLOCK this long after one was seen -> rig_clock:silent
+    jump_tolerance_s: float = 0.5  # rig s: ahead of declared speed x wall time by more than this -> rig_clock:jump
+    recover_s: float = 0.5  # wall: a rig_clock fault stays raised this long after its cause is gone
+
+
+@dataclass(frozen=True)
 class LoadcellConfig:
     """Hook load -> WOB: WOB = hook load - tare."""
 
@@ -123,6 +135,7 @@ class GatewayConfig:
     timeouts: Timeouts = field(default_factory=Timeouts)
     safe_stop: SafeStopConfig = field(default_factory=SafeStopConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    rig_clock: RigClockConfig = field(default_factory=RigClockConfig)
     loadcell: LoadcellConfig = field(default_factory=LoadcellConfig)
     pump: PumpConfig = field(default_factory=PumpConfig)
     publish: PublishConfig = field(default_factory=PublishConfig)
@@ -140,6 +153,8 @@ class GatewayConfig:
             raise ConfigError("timeouts.watchdog_margin_s must be smaller than timeouts.watchdog_s")
         if self.timeouts.command_ttl_s > self.timeouts.watchdog_s:
             raise ConfigError("timeouts.command_ttl_s must not exceed timeouts.watchdog_s")
+        if not self.rig_clock.min_speed <= 1.0 <= self.rig_clock.max_speed:
+            raise ConfigError("rig_clock.min_speed must be <= 1 <= rig_clock.max_speed (a real rig declares speed 1)")
 
     def with_rig_id(self, rig_id: str) -> GatewayConfig:
         return replace(self, rig_id=rig_id)
@@ -160,6 +175,7 @@ _SECTIONS: dict[str, type] = {
     "timeouts": Timeouts,
     "safe_stop": SafeStopConfig,
     "link": LinkConfig,
+    "rig_clock": RigClockConfig,
     "loadcell": LoadcellConfig,
     "pump": PumpConfig,
     "publish": PublishConfig,

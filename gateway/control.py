@@ -3,8 +3,11 @@
 Pure and single-threaded: :class:`ControlCore` is fed decoded frames (:meth:`ingest`) and raw
 command payloads (:meth:`on_command`) and, once per rig cycle, :meth:`cycle` runs the safety
 supervisor and the autodriller and returns the HOIST_CMD / TOPDRIVE_CMD signals to send plus the
-``meas`` sample. Rig time comes from RIG_CLOCK frames; a rig without one calls
-:meth:`advance_time` with bus timestamps. No clock, no bus, no Zenoh in here.
+``meas`` sample. Rig time comes from RIG_CLOCK frames (unwrapped and judged by
+:class:`~gateway.clockguard.RigClockGuard`); a rig without one calls :meth:`advance_time` with
+bus timestamps. Every entry point takes the caller's monotonic time ``now_mono_s``: the
+watchdog, the command TTL and the status timeouts hold in the gateway's own time too, so no
+rig-clock behaviour can keep a command acting. No clock, no bus, no Zenoh in here.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gateway.autodriller import Autodriller, LowPass
+from gateway.clockguard import BACK_EPS_S, RigClockGuard
 from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.contract.codec import DecodedFrame
@@ -64,8 +68,6 @@ class ControlCore:
 
     #: Largest dt a cycle integrates over, rig seconds (a gap in the clock is not a long step).
     MAX_DT_S = 0.1
-    #: A rig clock this far behind the last one means the rig restarted, s.
-    CLOCK_JUMP_S = 1.0
     #: Rig seconds between two warnings about rejected commands of the same reason (others: DEBUG).
     REJECT_LOG_INTERVAL_S = 1.0
     #: PUMP_CMD goes out every this many cycles (its DBC cycle time is 100 ms).
@@ -85,6 +87,10 @@ class ControlCore:
         self.tare_guard = TareGuard(cfg.loadcell)
         self.rig_time_s: float | None = None
         self.speed = 1.0
+        self.clock_guard = RigClockGuard(cfg.rig_clock)
+        self.mono_s = 0.0  # monotonic time of the event being handled (the caller's)
+        self.rx_own_s: dict[str, float] = {}  # the gateway's own time of each frame's arrival
+        self.hoist_cmd_own_s: float | None = None  # own time the hoist command was stamped at (or received)
         self.link_up = True
         self.signals: dict[str, dict[str, float]] = {}
         self.rx_time_s: dict[str, float] = {}
@@ -107,46 +113,53 @@ class ControlCore:
         self.drive_conditions: tuple[str, ...] = ()
 
     # --- inputs -------------------------------------------------------------------------------
-    def ingest(self, frame: DecodedFrame) -> list[CycleResult]:
-        """Store a decoded frame and run the cycles that are due (zero, one or two).
+    def ingest(self, frame: DecodedFrame, now_mono_s: float) -> list[CycleResult]:
+        """Store a decoded frame received at ``now_mono_s`` and run the cycles that are due (0, 1 or 2).
 
         A rig step is complete once its RIG_CLOCK and a fresh HOIST_STATUS, TOPDRIVE_STATUS and
         LOADCELL are in, whatever order the rig sends them in: the cycle runs on the last of
         them, so ``meas`` holds the data of one rig step. A new clock frame first flushes a cycle
-        still pending from the step before (a status frame was lost).
+        still pending from the step before (a status frame was lost). A RIG_CLOCK the guard does
+        not trust (frozen) sets no rig time and paces no cycle: the caller's fallback timer does.
         """
+        self.mono_s = now_mono_s
         results: list[CycleResult] = []
         if frame.name == CLOCK_FRAME:
+            reading = self.clock_guard.on_frame(frame.signals["time"], frame.signals.get("speed", 1.0), now_mono_s)
+            self.speed = reading.speed
             if self.cycle_pending:
-                results.append(self.cycle())
-            if self.rig_time_s is not None and frame.signals["time"] < self.rig_time_s - self.CLOCK_JUMP_S:
-                logger.warning("rig clock jumped back %.3f -> %.3f s: rig restarted", self.rig_time_s,
-                               frame.signals["time"])
-                self.forget_frames()
-                self.gate.new_epoch(None)
-                self._last_cycle_s = None
-            self.rig_time_s = frame.signals["time"]
-            self.speed = frame.signals.get("speed", 1.0)
-            self.cycle_pending = True
+                results.append(self.cycle(now_mono_s))
+            if reading.trusted:
+                if self.rig_time_s is not None and reading.time_s < self.rig_time_s - BACK_EPS_S:
+                    # The rig restarted, its clock jumped back, or it resumed behind our extrapolation.
+                    logger.warning("rig time went back %.3f -> %.3f s: new epoch", self.rig_time_s, reading.time_s)
+                    self.forget_frames()
+                    self.gate.new_epoch(None)
+                    self._last_cycle_s = None
+                self.rig_time_s = reading.time_s
+                self.cycle_pending = True
         self.signals[frame.name] = frame.signals
         if self.rig_time_s is not None:
             self.rx_time_s[frame.name] = self.rig_time_s
+        self.rx_own_s[frame.name] = self.clock_guard.own_s(now_mono_s)
         if frame.name in WATCHED_FRAMES:
             self._since_cycle.add(frame.name)
         if self.cycle_pending and self._since_cycle.issuperset(WATCHED_FRAMES):
-            results.append(self.cycle())
+            results.append(self.cycle(now_mono_s))
         return results
 
     def advance_time(self, now_s: float) -> None:
         """Set rig time from the bus (rigs without a RIG_CLOCK frame)."""
         self.rig_time_s = now_s
 
-    def set_link(self, up: bool) -> None:
+    def set_link(self, up: bool, now_mono_s: float) -> None:
         """CAN link up/down: a lost link is handled at once (LINK_LOST), not at the next cycle."""
+        self.mono_s = now_mono_s
         self.link_up = up
         before = self.supervisor.state
         if up:
             self.forget_frames()
+            self.clock_guard.reset()  # the rig may have restarted meanwhile: a new time line
             if before is GatewayState.LINK_LOST and self.rig_time_s is not None:
                 self.decision = self.supervisor.step(self._inputs(self.rig_time_s))  # -> SAFE_STOP at once
                 logger.warning("state %s -> %s (CAN link back)", before, self.decision.state)
@@ -160,12 +173,15 @@ class ControlCore:
         """After a link outage: nothing received before it counts as fresh."""
         self.signals.clear()
         self.rx_time_s.clear()
+        self.rx_own_s.clear()
         self.tare_guard.forget()
 
-    def on_command(self, kind: CommandKind, data: bytes) -> Verdict:
-        """Judge and apply one command; rejected ones are counted and logged, never acted on."""
+    def on_command(self, kind: CommandKind, data: bytes, now_mono_s: float) -> Verdict:
+        """Judge and apply one command received at ``now_mono_s``; rejected ones are counted, never acted on."""
+        self.mono_s = now_mono_s
         now = self.rig_time_s
-        verdict = self.gate.check(kind, data, now)
+        guard = self.clock_guard
+        verdict = self.gate.check(kind, data, now, lambda t: guard.own_age_s(t, now_mono_s))
         motion = kind in (CommandKind.HOIST, CommandKind.TOPDRIVE)
         if verdict.accepted and motion and not self.supervisor.accepts_motion:
             verdict = Verdict(kind, verdict.command, RejectReason.NOT_READY, f"gateway is {self.supervisor.state}")
@@ -194,6 +210,10 @@ class ControlCore:
             # The watchdog counts from the command's own stamp (never later than now): a late
             # command buys less time, so the stop still comes watchdog_s after the client sent it.
             self.hoist_cmd, self.hoist_cmd_time_s = cmd, min(cmd.t, t_now)
+            # ... and in the gateway's own time from when it first saw rig time cmd.t (the client
+            # cannot have sent it before): a frozen or stopped clock buys no time either.
+            own_now, own_t = guard.own_s(now_mono_s), guard.own_at(cmd.t)
+            self.hoist_cmd_own_s = own_now if own_t is None else min(own_t, own_now)
             self.supervisor.on_hoist_command(t_now)
         elif isinstance(cmd, TopdriveCommand):
             self.rpm_target, self.rpm_cmd_time_s = cmd.rpm, min(cmd.t, t_now)
@@ -236,6 +256,7 @@ class ControlCore:
     def _stop_everything(self) -> None:
         self.hoist_cmd = None
         self.hoist_cmd_time_s = None
+        self.hoist_cmd_own_s = None
         self.rpm_target = 0.0
         self.rpm_cmd_time_s = None
         self.gate.new_epoch(self.rig_time_s)
@@ -245,15 +266,25 @@ class ControlCore:
         t = self.rx_time_s.get(name)
         return None if t is None or self.rig_time_s is None else self.rig_time_s - t
 
+    def own_age_s(self, rig_age_s: float | None, own_then_s: float | None) -> float | None:
+        """The larger of a rig-time age and the same age by the gateway's own clock (rig seconds)."""
+        if own_then_s is None:
+            return rig_age_s
+        own = self.clock_guard.rig_seconds(self.clock_guard.own_s(self.mono_s) - own_then_s)
+        return own if rig_age_s is None else max(rig_age_s, own)
+
     def _inputs(self, now_s: float) -> SafetyInputs:
         hoist = self.signals.get("HOIST_STATUS", {})
         td = self.signals.get("TOPDRIVE_STATUS", {})
         io = self.signals.get("INTERLOCKS", {})
+        cmd_age = None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s
         return SafetyInputs(
             now_s=now_s,
             link_up=self.link_up,
-            hoist_cmd_age_s=None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s,
-            status_ages_s={name: self.frame_age_s(name) for name in SUPERVISED_FRAMES},
+            hoist_cmd_age_s=self.own_age_s(cmd_age, self.hoist_cmd_own_s) if cmd_age is not None else None,
+            status_ages_s={name: self.own_age_s(self.frame_age_s(name), self.rx_own_s.get(name))
+                           for name in SUPERVISED_FRAMES},
+            clock_faults=tuple(self.clock_guard.faults(self.mono_s)),
             estop_input=bool(io.get("estop", 0)),
             hoist_fault=int(hoist.get("fault", 0)),
             topdrive_fault=int(td.get("fault", 0)),
@@ -267,8 +298,9 @@ class ControlCore:
             drive_conditions=self.drive_conditions,
         )
 
-    def cycle(self) -> CycleResult:
+    def cycle(self, now_mono_s: float) -> CycleResult:
         """One rig cycle at the current rig time: safety, autodriller, drive commands, ``meas``."""
+        self.mono_s = now_mono_s
         self.cycle_pending = False
         self._since_cycle.clear()
         now = self.rig_time_s

@@ -6,8 +6,9 @@
   (set by :class:`~gateway.control.ControlCore` itself); no timer cycles.
 * never a RIG_CLOCK (a real rig): rig time follows the frames' bus (kernel) timestamps, and
   cycles run on a ``fallback_cycle_hz`` timer.
-* RIG_CLOCK went silent (the rig process died): rig time is extrapolated at the last ``speed``
-  on the same timer, so every rig-time timeout still fires.
+* RIG_CLOCK went silent (the rig process died) or is not trusted (frozen, see
+  :mod:`gateway.clockguard`): rig time is extrapolated at the guard's bounded speed on the same
+  timer, so every rig-time timeout still fires.
 """
 
 from __future__ import annotations
@@ -32,14 +33,20 @@ class RigClockSource:
         self._clock_mono_s: float | None = None
         self._bus_ts0: float | None = None
         self._next_cycle_mono_s = 0.0
+        self._trusted = True
 
     @property
     def clock_seen(self) -> bool:
         return self._clock_mono_s is not None
 
-    def on_clock_frame(self, now_mono_s: float) -> None:
-        self._clock_mono_s = now_mono_s
-        self.source = ClockSource.RIG_CLOCK
+    def on_clock_frame(self, now_mono_s: float, trusted: bool = True) -> None:
+        """A RIG_CLOCK frame; an untrusted one (frozen) does not pace the cycles: the timer does, at once."""
+        self._trusted = trusted
+        if trusted:
+            self._clock_mono_s = now_mono_s
+            self.source = ClockSource.RIG_CLOCK
+        elif self._clock_mono_s is None:
+            self._clock_mono_s = now_mono_s  # seen, never trusted: extrapolate from now
 
     def bus_time(self, timestamp_s: float) -> float | None:
         """Rig time for a non-clock frame on a rig without RIG_CLOCK (None once a clock was seen)."""
@@ -51,7 +58,8 @@ class RigClockSource:
 
     def timer_step(self, now_mono_s: float, speed: float) -> float | None:
         """Rig seconds to advance for a timer cycle due now, or None (clock alive / not due)."""
-        if self._clock_mono_s is not None and now_mono_s - self._clock_mono_s < self.cfg.clock_timeout_s:
+        if self._trusted and self._clock_mono_s is not None and \
+                now_mono_s - self._clock_mono_s < self.cfg.clock_timeout_s:
             self._next_cycle_mono_s = 0.0
             return None
         if self._next_cycle_mono_s and now_mono_s < self._next_cycle_mono_s:

@@ -19,7 +19,8 @@ Safe stop sequence (:class:`SafeStopPhase`): HALT (hoist quick stop for ``halt_s
 if the bit is on bottom (hoist up at ``liftoff_speed_m_s`` until the filtered WOB is below
 ``wob_threshold_kg``, then ``clearance_m`` further; stops at the upper travel limit or after
 ``max_liftoff_s``), SPIN_DOWN
-(top drive ramps to 0), DONE. Without fresh load-cell/hoist data it halts rather than lifts blind.
+(top drive ramps to 0), DONE. Without fresh load-cell/hoist data, or while a ``rig_clock:*`` fault
+is raised, it holds rather than lifts.
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ class SafetyInputs:
     upper_limit: bool = False
     loadcell_overload: bool = False  # LOADCELL overload bit: the hook load is beyond the cell's range
     drive_conditions: tuple[str, ...] = ()  # from the drive profile: heartbeat:<axis>, emcy:<axis>:0x..., boot:<axis>
+    #: Rig-clock faults (``rig_clock:*``, gateway/clockguard.py): stop, and never lift on a clock not trusted.
+    clock_faults: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +165,7 @@ class SafetySupervisor:
         if inp.loadcell_overload:
             cond.append("loadcell:overload")
         cond.extend(inp.drive_conditions)
+        cond.extend(inp.clock_faults)
         return cond
 
     def step(self, inp: SafetyInputs) -> SafetyDecision:
@@ -199,15 +203,17 @@ class SafetySupervisor:
             age = ages.get(name)
             return age is not None and age <= fresh_limit
 
-        # Never lift with the e-stop input and the limit switches unknown (INTERLOCKS silent).
+        # Never lift with the e-stop input and the limit switches unknown (INTERLOCKS silent), nor on
+        # a clock that is not trusted (the lift's timing is what the clock is wrong about).
         interlocks_ok = "INTERLOCKS" not in ages or fresh("INTERLOCKS")
-        data_ok = fresh("LOADCELL") and fresh("HOIST_STATUS") and interlocks_ok
+        data_ok = fresh("LOADCELL") and fresh("HOIST_STATUS") and interlocks_ok and not inp.clock_faults
         if self.phase is SafeStopPhase.HALT and now - self._phase_start_s >= ss.halt_s and data_ok:
             # Lift only a bit that is on bottom: an idle rig hanging off bottom does not move.
             on_bottom = inp.wob_filt_kg >= ss.wob_threshold_kg
             self._set_phase(SafeStopPhase.LIFT_OFF if on_bottom else SafeStopPhase.SPIN_DOWN, now)
-        elif self.phase is SafeStopPhase.HALT and not fresh("HOIST_STATUS") and now - self._phase_start_s >= ss.halt_s:
-            self._set_phase(SafeStopPhase.SPIN_DOWN, now)  # hoist silent: nothing to lift with
+        elif self.phase is SafeStopPhase.HALT and (not fresh("HOIST_STATUS") or inp.clock_faults) \
+                and now - self._phase_start_s >= ss.halt_s:
+            self._set_phase(SafeStopPhase.SPIN_DOWN, now)  # hoist silent or clock untrusted: hold, do not lift
         elif self.phase is SafeStopPhase.LIFT_OFF:
             if not data_ok:
                 self._set_phase(SafeStopPhase.HALT, now)  # never lift blind

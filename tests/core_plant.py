@@ -38,6 +38,7 @@ class CorePlant:
         self.stiffness_kg_m, self.hoist_tau_s, self.noise_kg = stiffness_kg_m, hoist_tau_s, noise_kg
         self.rng = np.random.default_rng(seed)
         self.t_s = 0.0
+        self.mono_s = 1000.0  # the gateway's monotonic clock: runs with rig time (speed 1) unless a test moves it
         self.vel_m_s = 0.0
         self.cmd_vel_m_s = 0.0
         self.hoist_enable = True
@@ -76,13 +77,14 @@ class CorePlant:
             counter = self._counter[name] = (self._counter.get(name, -1) + 1) % 256
             # Decoded frames built directly (the codec has its own tests): keeps a step ~0.1 ms.
             frame = DecodedFrame(name, FRAME_IDS[name], {k: float(v) for k, v in values[name].items()}, counter)
-            out.extend(self.core.ingest(frame))
+            out.extend(self.core.ingest(frame, self.mono_s))
         return out
 
     def step(self, n: int = 1) -> None:
         """``n`` rig steps: frames in, the cycle's HOIST_CMD applied to the plant, physics."""
         for _ in range(n):
             self.t_s += STEP_S
+            self.mono_s += STEP_S
             for commands, _meas in self.feed(STEP_FRAMES):
                 if commands.hoist is not None:
                     self.cmd_vel_m_s = float(commands.hoist["velocity_setpoint"])
@@ -106,7 +108,7 @@ class CorePlant:
             payload = EstopCommand(bool(fields.pop("active", True)), seq, t).to_payload()
         else:
             payload = ResetCommand(seq, t).to_payload()
-        verdict = self.core.on_command(kind, payload)
+        verdict = self.core.on_command(kind, payload, self.mono_s)
         commands = self.core.drive_commands(0.0)  # sent at once, as the bridge does
         if verdict.accepted and commands.hoist is not None and kind is not CommandKind.TOPDRIVE:
             self.cmd_vel_m_s = float(commands.hoist["velocity_setpoint"])

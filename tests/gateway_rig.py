@@ -97,8 +97,10 @@ class RigHarness:
             sdo_bus = can.Bus(interface="virtual", channel=rig_channel)
             self.drives = Cia402Drives(self.node_bus, rig, quirks, sdo_bus)
         self.node = SimRigNode(self.node_bus, rig, drives=self.drives)
+        # The gateway's own clock runs with the rig steps: this harness steps the rig as fast as it
+        # can, so wall time says nothing about the rig (a loaded machine is not a slow rig).
         self.gateway = Gateway(self.cfg, self.gw_session, lambda: can.Bus(interface="virtual", channel=gw_channel),
-                               latch_path=latch_path)
+                               latch_path=latch_path, monotonic=lambda: self.node.steps * SimRigNode.STEP_S)
         self.meas: list[Measurement] = []
         self.states: list[dict[str, Any]] = []
         self._lock = threading.Lock()

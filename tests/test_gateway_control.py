@@ -29,7 +29,7 @@ def frames(t: float, hoist_fault: int = 0, hoist_state: int = 1, hookload: float
 
 def feed(core: ControlCore, t: float, order: tuple[str, ...], **kw: float) -> int:
     f = frames(t, **kw)
-    return sum(len(core.ingest(f[name])) for name in order)
+    return sum(len(core.ingest(f[name], t)) for name in order)  # the gateway's clock runs with the rig's
 
 
 CLOCK_FIRST = ("RIG_CLOCK", "INTERLOCKS", "HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
@@ -46,9 +46,9 @@ def test_one_cycle_per_step_whatever_the_frame_order() -> None:
 def test_cycle_waits_for_the_steps_data_then_runs_on_its_last_frame() -> None:
     core = ControlCore(GatewayConfig())
     f = frames(1.0, hookload=42.0)
-    assert core.ingest(f["RIG_CLOCK"]) == [] and core.ingest(f["HOIST_STATUS"]) == []
-    assert core.ingest(f["TOPDRIVE_STATUS"]) == []
-    (commands, meas), = core.ingest(f["LOADCELL"])
+    assert core.ingest(f["RIG_CLOCK"], 1.0) == [] and core.ingest(f["HOIST_STATUS"], 1.0) == []
+    assert core.ingest(f["TOPDRIVE_STATUS"], 1.0) == []
+    (commands, meas), = core.ingest(f["LOADCELL"], 1.0)
     assert meas is not None and meas.t == 1.0 and meas.hookload_kg == 42.0
     assert commands.hoist is not None and commands.hoist["velocity_setpoint"] == 0.0
 
@@ -56,9 +56,9 @@ def test_cycle_waits_for_the_steps_data_then_runs_on_its_last_frame() -> None:
 def test_lost_status_frame_cycle_is_flushed_by_the_next_clock() -> None:
     core = ControlCore(GatewayConfig())
     f = frames(1.0)
-    core.ingest(f["RIG_CLOCK"])
-    core.ingest(f["HOIST_STATUS"])  # TOPDRIVE_STATUS and LOADCELL lost
-    results = core.ingest(frames(1.02)["RIG_CLOCK"])
+    core.ingest(f["RIG_CLOCK"], 1.0)
+    core.ingest(f["HOIST_STATUS"], 1.0)  # TOPDRIVE_STATUS and LOADCELL lost
+    results = core.ingest(frames(1.02)["RIG_CLOCK"], 1.02)
     assert len(results) == 1 and results[0][1].t == 1.0
 
 
@@ -68,14 +68,14 @@ def test_comm_timeout_only_fault_is_reset_automatically_other_faults_are_not() -
     for i in range(1, 40):
         f = frames(round(0.02 * i, 3), hoist_fault=0b1, hoist_state=2)
         for name in CLOCK_FIRST:
-            for commands, _ in core.ingest(f[name]):
+            for commands, _ in core.ingest(f[name], 0.02 * i):
                 pulses.append(commands.hoist["reset"])
     assert 1 in pulses and core.auto_resets >= 1
     core2 = ControlCore(GatewayConfig())
     for i in range(1, 40):
         f = frames(round(0.02 * i, 3), hoist_fault=0b1001, hoist_state=2)  # comm_timeout + overload
         for name in CLOCK_FIRST:
-            core2.ingest(f[name])
+            core2.ingest(f[name], 0.02 * i)
     assert core2.auto_resets == 0 and str(core2.decision.state) == "SAFE_STOP"
 
 
@@ -93,7 +93,7 @@ payloads = st.one_of(
 def test_fuzzed_commands_never_crash_and_rejected_ones_never_move(kind: CommandKind, data: bytes) -> None:
     core = ControlCore(GatewayConfig())
     feed(core, 1.0, CLOCK_FIRST)
-    verdict = core.on_command(kind, data)
+    verdict = core.on_command(kind, data, 1.0)
     commands = core.drive_commands(0.0)
     if not verdict.accepted:
         assert str(core.decision.state) == "IDLE" and commands.hoist["velocity_setpoint"] == 0.0
@@ -108,5 +108,5 @@ def test_accepted_velocity_command_goes_out_at_once() -> None:
     core = ControlCore(GatewayConfig())
     feed(core, 1.0, CLOCK_FIRST)
     verdict = core.on_command(CommandKind.HOIST, HoistCommand(HoistMode.VELOCITY, 1, 1.0, velocity_m_s=0.004)
-                              .to_payload())
+                              .to_payload(), 1.0)
     assert verdict.accepted and core.drive_commands(0.0).hoist["velocity_setpoint"] == 0.004

@@ -55,9 +55,9 @@ def test_estop_overtakes_a_full_queue_in_manual_mode() -> None:
         seen: list[tuple[CommandKind, str]] = []
         on_command = gw.core.on_command
 
-        def spy(kind: CommandKind, data: bytes):  # type: ignore[no-untyped-def]
+        def spy(kind: CommandKind, data: bytes, now_mono_s: float):  # type: ignore[no-untyped-def]
             seen.append((kind, str(gw.core.decision.state)))
-            return on_command(kind, data)
+            return on_command(kind, data, now_mono_s)
 
         gw.core.on_command = spy  # type: ignore[method-assign]
         gw.poll()

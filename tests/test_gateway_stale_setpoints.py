@@ -41,16 +41,16 @@ def test_a_command_sent_before_an_estop_is_not_replayed_after_the_reset() -> Non
     t = plant.core.rig_time_s
     captured = HoistCommand(HoistMode.VELOCITY, 7, t, velocity_m_s=0.002).to_payload()  # a recorded command
     captured_td = TopdriveCommand(150.0, 7, t).to_payload()
-    assert plant.core.on_command(CommandKind.HOIST, captured).accepted and plant.state == "ACTIVE"
+    assert plant.core.on_command(CommandKind.HOIST, captured, plant.mono_s).accepted and plant.state == "ACTIVE"
     plant.step(1)
     plant.command(CommandKind.ESTOP, active=True)
     plant.step(1)
     plant.command(CommandKind.RESET)
     assert plant.state == "IDLE"
     assert plant.core.rig_time_s - t < TTL_S  # still inside its TTL: age alone does not reject it
-    replay = plant.core.on_command(CommandKind.HOIST, captured)
+    replay = plant.core.on_command(CommandKind.HOIST, captured, plant.mono_s)
     assert replay.reason is RejectReason.STALE and "before the stop" in replay.message
-    assert plant.core.on_command(CommandKind.TOPDRIVE, captured_td).reason is RejectReason.STALE
+    assert plant.core.on_command(CommandKind.TOPDRIVE, captured_td, plant.mono_s).reason is RejectReason.STALE
     assert plant.state == "IDLE"
     plant.step(5)
     assert abs(plant.vel_m_s) < 1e-9 and plant.core.rpm_target == 0.0
