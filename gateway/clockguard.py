@@ -24,7 +24,10 @@ time during which the gateway itself holds the rig (a lock-step rig waiting for 
 answer, :meth:`~RigClockGuard.set_held`). An own-time interval counts
 :attr:`~RigClockGuard.speed_eff` rig seconds per second: the declared speed bounded to
 [1, ``max_speed``], so whatever the clock claims, the gateway's timeouts never last longer in
-wall time than at real time. :meth:`~RigClockGuard.own_at` maps a rig time to the own time at
+wall time than at real time. They never trip sooner than ``min_own_timeout_s`` of own time either
+(:meth:`~RigClockGuard.own_age_rig_s`): at ``--speed 4`` the 0.1 s status timeout would be 25 ms
+of wall time, which the scheduler of a loaded machine takes now and then between two frames.
+:meth:`~RigClockGuard.own_at` maps a rig time to the own time at
 which the gateway first saw the rig there, so a command stamped ``t`` can be aged by the
 gateway's clock (:meth:`~RigClockGuard.own_age_s`).
 """
@@ -122,6 +125,15 @@ class RigClockGuard:
         """An own-time interval in rig seconds."""
         return own_elapsed_s * self.speed_eff
 
+    def own_age_rig_s(self, own_elapsed_s: float, limit_s: float) -> float:
+        """An own-time age in rig seconds as judged against a rig-time ``limit_s``.
+
+        Exceeds ``limit_s`` only once ``own_elapsed_s`` exceeds both ``limit_s / speed_eff`` and
+        ``min_own_timeout_s`` (below that floor it is capped at the limit).
+        """
+        age = own_elapsed_s * self.speed_eff
+        return age if own_elapsed_s > self.cfg.min_own_timeout_s else min(age, limit_s)
+
     def own_at(self, t_s: float) -> float | None:
         """Own time at which the gateway first saw rig time reach ``t_s`` (None: no clock frame yet).
 
@@ -137,10 +149,11 @@ class RigClockGuard:
             return self._owns[0] - (self._times[0] - t_s) / self.speed_eff
         return self._owns[i]
 
-    def own_age_s(self, t_s: float, now_mono_s: float) -> float | None:
-        """Age of rig time ``t_s`` by the gateway's own clock, rig seconds (< 0: ahead; None: no clock yet)."""
+    def own_age_s(self, t_s: float, now_mono_s: float, limit_s: float) -> float | None:
+        """Age of rig time ``t_s`` by the gateway's own clock, rig seconds, judged against ``limit_s``
+        (:meth:`own_age_rig_s`; < 0: ahead; None: no clock yet)."""
         own = self.own_at(t_s)
-        return None if own is None else self.rig_seconds(self.own_s(now_mono_s) - own)
+        return None if own is None else self.own_age_rig_s(self.own_s(now_mono_s) - own, limit_s)
 
     # --- frames -------------------------------------------------------------------------------
     def on_frame(self, wire_time_s: float, speed: float, now_mono_s: float) -> ClockReading:

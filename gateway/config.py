@@ -92,6 +92,7 @@ class RigClockConfig:
     silent_after_s: float = 0.5  # wall: no RIG_CLOCK this long after one was seen -> rig_clock:silent
     jump_tolerance_s: float = 0.5  # rig s: ahead of declared speed x wall time by more than this -> rig_clock:jump
     recover_s: float = 0.5  # wall: a rig_clock fault stays raised this long after its cause is gone
+    min_own_timeout_s: float = 0.2  # wall: an own-time timeout never trips sooner (scheduling jitter is no rig fault)
 
 
 @dataclass(frozen=True)

@@ -181,7 +181,8 @@ class ControlCore:
         self.mono_s = now_mono_s
         now = self.rig_time_s
         guard = self.clock_guard
-        verdict = self.gate.check(kind, data, now, lambda t: guard.own_age_s(t, now_mono_s))
+        ttl = self.cfg.timeouts.command_ttl_s
+        verdict = self.gate.check(kind, data, now, lambda t: guard.own_age_s(t, now_mono_s, ttl))
         motion = kind in (CommandKind.HOIST, CommandKind.TOPDRIVE)
         if verdict.accepted and motion and not self.supervisor.accepts_motion:
             verdict = Verdict(kind, verdict.command, RejectReason.NOT_READY, f"gateway is {self.supervisor.state}")
@@ -266,11 +267,13 @@ class ControlCore:
         t = self.rx_time_s.get(name)
         return None if t is None or self.rig_time_s is None else self.rig_time_s - t
 
-    def own_age_s(self, rig_age_s: float | None, own_then_s: float | None) -> float | None:
-        """The larger of a rig-time age and the same age by the gateway's own clock (rig seconds)."""
+    def own_age_s(self, rig_age_s: float | None, own_then_s: float | None, limit_s: float) -> float | None:
+        """The larger of a rig-time age and the same age by the gateway's own clock, judged against
+        the rig-time ``limit_s`` (rig seconds; see :meth:`RigClockGuard.own_age_rig_s`)."""
         if own_then_s is None:
             return rig_age_s
-        own = self.clock_guard.rig_seconds(self.clock_guard.own_s(self.mono_s) - own_then_s)
+        guard = self.clock_guard
+        own = guard.own_age_rig_s(guard.own_s(self.mono_s) - own_then_s, limit_s)
         return own if rig_age_s is None else max(rig_age_s, own)
 
     def _inputs(self, now_s: float) -> SafetyInputs:
@@ -278,11 +281,13 @@ class ControlCore:
         td = self.signals.get("TOPDRIVE_STATUS", {})
         io = self.signals.get("INTERLOCKS", {})
         cmd_age = None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s
+        to = self.cfg.timeouts
         return SafetyInputs(
             now_s=now_s,
             link_up=self.link_up,
-            hoist_cmd_age_s=self.own_age_s(cmd_age, self.hoist_cmd_own_s) if cmd_age is not None else None,
-            status_ages_s={name: self.own_age_s(self.frame_age_s(name), self.rx_own_s.get(name))
+            hoist_cmd_age_s=None if cmd_age is None else
+            self.own_age_s(cmd_age, self.hoist_cmd_own_s, to.watchdog_s - to.watchdog_margin_s),
+            status_ages_s={name: self.own_age_s(self.frame_age_s(name), self.rx_own_s.get(name), to.status_timeout_s)
                            for name in SUPERVISED_FRAMES},
             clock_faults=tuple(self.clock_guard.faults(self.mono_s)),
             estop_input=bool(io.get("estop", 0)),

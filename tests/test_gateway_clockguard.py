@@ -132,12 +132,12 @@ def test_own_age_maps_rig_time_to_when_the_gateway_first_saw_it() -> None:
     g = RigClockGuard(CFG)
     t, mono = healthy(g, 10.0, 50.0, 10, speed=2.0)  # rig 10.02 .. 10.2 at mono 50.01 .. 50.1
     assert g.own_at(10.1) == pytest.approx(50.05)
-    assert g.own_age_s(10.1, 50.3) == pytest.approx((50.3 - 50.05) * 2.0)
-    assert g.own_age_s(t + 0.05, mono) == pytest.approx(-0.05)  # ahead of the newest frame: extrapolated
-    assert RigClockGuard(CFG).own_age_s(1.0, 0.0) is None  # no clock seen: no bound
+    assert g.own_age_s(10.1, 50.3, 0.25) == pytest.approx((50.3 - 50.05) * 2.0)
+    assert g.own_age_s(t + 0.05, mono, 0.25) == pytest.approx(-0.05)  # ahead of the newest frame: extrapolated
+    assert RigClockGuard(CFG).own_age_s(1.0, 0.0, 0.25) is None  # no clock seen: no bound
     for i in range(1, 20):  # the clock freezes at t: its own age keeps growing
         g.on_frame(t, 2.0, mono + i * 0.01)
-    assert g.own_age_s(t, mono + 0.19) == pytest.approx(0.19 * 2.0)
+    assert g.own_age_s(t, mono + 0.21, 0.25) == pytest.approx(0.21 * 2.0)
     assert g.own_at(9.0) == pytest.approx(50.01 - (10.02 - 9.0) / 2.0)  # older than the history
 
 
@@ -163,7 +163,7 @@ def test_time_the_gateway_holds_the_rig_is_not_own_time() -> None:
     assert g.own_s(mono + 2.1) == pytest.approx(mono + 0.1)
     g.on_frame(t + STEP_S, 1.0, mono + 2.0 + STEP_S)
     assert g.faults(mono + 2.0 + STEP_S) == []
-    assert g.own_age_s(t, mono + 2.1) == pytest.approx(0.1)
+    assert g.own_age_s(t, mono + 2.1, 0.05) == pytest.approx(0.05)  # 0.1 s own: under the floor, capped
 
 
 def test_reset_forgets_the_time_line_for_a_new_epoch() -> None:
@@ -172,3 +172,15 @@ def test_reset_forgets_the_time_line_for_a_new_epoch() -> None:
     g.reset()
     reading = g.on_frame(0.02, 1.0, mono + 1.0)  # a restarted rig after a link outage
     assert reading.jumped_back_s == 0.0 and g.faults(mono + 1.0) == []
+
+
+def test_own_time_timeouts_never_trip_sooner_than_the_wall_floor() -> None:
+    g = RigClockGuard(CFG)
+    g.on_frame(1.0, 4.0, 0.0)  # at 4x a 0.1 s rig limit is 25 ms of wall time ...
+    floor = CFG.min_own_timeout_s
+    assert g.own_age_rig_s(0.03, 0.1) == 0.1  # ... but 30 ms of scheduling jitter does not exceed it
+    assert g.own_age_rig_s(floor - 1e-3, 0.1) == 0.1
+    assert g.own_age_rig_s(floor + 1e-3, 0.1) == pytest.approx((floor + 1e-3) * 4.0)
+    assert g.own_age_rig_s(0.01, 0.5) == pytest.approx(0.04)  # below the limit: the plain age
+    g.on_frame(1.02, 1.0, 0.02)
+    assert g.own_age_rig_s(0.47, 0.46) == pytest.approx(0.47)  # at speed 1 the floor is below the limits

@@ -136,8 +136,9 @@ def test_slow_clock_cannot_stretch_the_status_timeout() -> None:
     plant.clock = lambda t: t0 + 0.1 * (t - t0) + 100.0
     plant.silent.add("HOIST_STATUS")  # the hoist's status stops; rig time barely moves
     plant.run(1.0)
-    assert plant.first("status_timeout:HOIST_STATUS") - t_fault <= CFG.timeouts.status_timeout_s + 2 * STEP_S
-    plant.check_stopped_in_time(t_fault, CFG.timeouts.status_timeout_s + 2 * STEP_S)
+    bound_s = max(CFG.timeouts.status_timeout_s, CFG.rig_clock.min_own_timeout_s) + 2 * STEP_S
+    assert plant.first("status_timeout:HOIST_STATUS") - t_fault <= bound_s
+    plant.check_stopped_in_time(t_fault, bound_s)
 
 
 @pytest.mark.parametrize("jump_s", [-5.0, -0.2, 5.0, 1000.0])
