@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gateway.autodriller import Autodriller, LowPass
-from gateway.clockguard import BACK_EPS_S, RigClockGuard
+from gateway.clockguard import RigClockGuard
 from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.contract.codec import DecodedFrame
@@ -68,6 +68,8 @@ class ControlCore:
 
     #: Largest dt a cycle integrates over, rig seconds (a gap in the clock is not a long step).
     MAX_DT_S = 0.1
+    #: Rig time this far behind the core's means a new epoch (rig restarted, clock jumped back), s.
+    CLOCK_JUMP_S = 1.0
     #: Rig seconds between two warnings about rejected commands of the same reason (others: DEBUG).
     REJECT_LOG_INTERVAL_S = 1.0
     #: PUMP_CMD goes out every this many cycles (its DBC cycle time is 100 ms).
@@ -130,8 +132,9 @@ class ControlCore:
             if self.cycle_pending:
                 results.append(self.cycle(now_mono_s))
             if reading.trusted:
-                if self.rig_time_s is not None and reading.time_s < self.rig_time_s - BACK_EPS_S:
-                    # The rig restarted, its clock jumped back, or it resumed behind our extrapolation.
+                if self.rig_time_s is not None and reading.time_s < self.rig_time_s - self.CLOCK_JUMP_S:
+                    # The rig restarted or its clock jumped back (the guard raised rig_clock:jump): a
+                    # new epoch. Less than that is our own extrapolation overshooting a late clock.
                     logger.warning("rig time went back %.3f -> %.3f s: new epoch", self.rig_time_s, reading.time_s)
                     self.forget_frames()
                     self.gate.new_epoch(None)

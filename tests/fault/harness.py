@@ -339,6 +339,8 @@ class RigOptions:
     tap_frames: bool = True  # False: the CAN tap keeps only RIG_CLOCK arrival times (long runs)
     #: Zenoh json5 for the gateway (``--zenoh-config``), e.g. deeper transmit queues; None: defaults.
     gateway_zenoh_json5: str | None = None
+    #: Extra ``simrig run`` arguments, e.g. ``("--fault", "clock-freeze@30+1")``.
+    simrig_args: tuple[str, ...] = ()
 
 
 class RigProcesses:
@@ -394,7 +396,8 @@ class RigProcesses:
         o = self.opts
         self.simrig = Proc("simrig", [PYTHON, "-m", "simrig", "run", "--serve-can", f"127.0.0.1:{self.sim_port}",
                                       "--speed", str(o.speed), "--seed", str(o.seed),
-                                      "--duration", str(o.max_wall_s * o.speed)], self.dir).start()
+                                      "--duration", str(o.max_wall_s * o.speed), *o.simrig_args],
+                           self.dir).start()
         self.simrig.wait_log(r"python-can-remote server at ws://", self.START_TIMEOUT_S)
         return self.simrig
 
