@@ -156,12 +156,17 @@ class RigClockGuard:
         return None if own is None else self.own_age_rig_s(self.own_s(now_mono_s) - own, limit_s)
 
     # --- frames -------------------------------------------------------------------------------
-    def on_frame(self, wire_time_s: float, speed: float, now_mono_s: float) -> ClockReading:
-        """Judge one RIG_CLOCK frame received at ``now_mono_s``."""
+    def on_frame(self, wire_time_s: float, speed: float, now_mono_s: float, lockstep: bool = False) -> ClockReading:
+        """Judge one RIG_CLOCK frame received at ``now_mono_s``.
+
+        ``lockstep``: the rig steps only when the gateway lets it (RIG_CLOCK ``lockstep`` = 1), so a
+        declared speed above ``max_speed`` (``--speed max`` declares the DBC maximum) is plausible.
+        """
         cfg = self.cfg
         t = self._unwrap.unwrap(wire_time_s)
         own = self.own_s(now_mono_s)
-        self._speed_bad = not (math.isfinite(speed) and cfg.min_speed <= speed <= cfg.max_speed)
+        top = math.inf if lockstep else cfg.max_speed
+        self._speed_bad = not (math.isfinite(speed) and cfg.min_speed <= speed <= top)
         if self._speed_bad:
             self._raise(ClockFault.SPEED, now_mono_s)
         self.declared_speed = speed

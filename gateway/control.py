@@ -127,7 +127,9 @@ class ControlCore:
         self.mono_s = now_mono_s
         results: list[CycleResult] = []
         if frame.name == CLOCK_FRAME:
-            reading = self.clock_guard.on_frame(frame.signals["time"], frame.signals.get("speed", 1.0), now_mono_s)
+            sig = frame.signals
+            reading = self.clock_guard.on_frame(sig["time"], sig.get("speed", 1.0), now_mono_s,
+                                                lockstep=sig.get("lockstep", 0) >= 0.5)
             self.speed = reading.speed
             if self.cycle_pending:
                 results.append(self.cycle(now_mono_s))

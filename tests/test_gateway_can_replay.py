@@ -56,10 +56,10 @@ def ingested_loadcells(rig: RigHarness) -> list[DecodedFrame]:
     core = rig.gateway.core
     ingest = core.ingest
 
-    def spy(frame: DecodedFrame):  # type: ignore[no-untyped-def]
+    def spy(frame: DecodedFrame, now_mono_s: float):  # type: ignore[no-untyped-def]
         if frame.name == "LOADCELL":
             seen.append(frame)
-        return ingest(frame)
+        return ingest(frame, now_mono_s)
 
     core.ingest = spy  # type: ignore[method-assign]
     return seen

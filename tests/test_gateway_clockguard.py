@@ -184,3 +184,11 @@ def test_own_time_timeouts_never_trip_sooner_than_the_wall_floor() -> None:
     assert g.own_age_rig_s(0.01, 0.5) == pytest.approx(0.04)  # below the limit: the plain age
     g.on_frame(1.02, 1.0, 0.02)
     assert g.own_age_rig_s(0.47, 0.46) == pytest.approx(0.47)  # at speed 1 the floor is below the limits
+
+
+def test_a_lockstep_rig_may_declare_any_finite_speed_above_the_bound() -> None:
+    g = RigClockGuard(CFG)
+    g.on_frame(1.0, 327.67, 0.0, lockstep=True)  # --speed max: the DBC maximum, paced by the gateway
+    assert g.faults(0.0) == [] and g.speed_eff == CFG.max_speed
+    g.on_frame(1.02, 0.0, 0.001, lockstep=True)
+    assert g.faults(0.001) == [ClockFault.SPEED]  # 0 is still no speed
