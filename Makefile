@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[plot,desk,web,parquet,monitor,test]'
+	$(PY) -m pip install -q -e '.[plot,desk,web,parquet,monitor,cia402,test]'
 	touch $(STAMP)
 
 # Debian's chromium for the dashboard's browser tests (tests/test_telemetry_web.py), installed
