@@ -157,7 +157,7 @@ BENCH_MAX_RESUMES = 15
 TIMEOUT_SPEED_SCALE = 2.0
 
 
-def gateway_config_text(rig: LabRigConfig, speed: float, lockstep: bool = False) -> str:
+def gateway_config_text(rig: LabRigConfig, speed: float, lockstep: bool = False, drives: str = "rigbus") -> str:
     """Gateway TOML for the simulated rig.
 
     The load cell's initial tare is the rig's frame weight. The gateway's staleness timeouts are
@@ -172,7 +172,15 @@ def gateway_config_text(rig: LabRigConfig, speed: float, lockstep: bool = False)
             + ("[timeouts]  # the rig's defaults (lock-step)\n" if lockstep else
                f"[timeouts]  # defaults x {k:g} for speed {speed:g}\n")
             + f"watchdog_s = {0.5 * k:g}\ncommand_ttl_s = {0.25 * k:g}\nstatus_timeout_s = {0.1 * k:g}\n"
-            f"future_tolerance_s = {0.1 * k:g}\n")
+            f"future_tolerance_s = {0.1 * k:g}\n"
+            + (BENCH_CIA402_TABLE if drives == "cia402" else ""))
+
+
+#: ``--drives cia402``: wall-clock heartbeats of 1 s instead of 250 / 300 ms. The bench's four
+#: processes share the machine's cores; a drive heartbeat thread starved for 0.3 s would be a
+#: safe stop (docs/drives.md: a real drive's firmware does not starve).
+BENCH_CIA402_TABLE = ("[drives.cia402]  # heartbeats on a shared, loaded machine\n"
+                      "consumer_heartbeat_ms = 1000\nheartbeat_timeout_s = 1.0\n")
 
 
 def _python_m(*args: str) -> list[str]:
@@ -254,7 +262,8 @@ def run_bench(opts: BenchOptions, out: TextIO, stop: threading.Event | None = No
     endpoint_port(opts.endpoint)
     stop = stop or threading.Event()
     run_dir = make_run_dir(opts.out_dir)
-    (run_dir / "gateway.toml").write_text(gateway_config_text(LabRigConfig(), opts.pace, opts.lockstep))
+    (run_dir / "gateway.toml").write_text(gateway_config_text(LabRigConfig(), opts.pace, opts.lockstep,
+                                                                        opts.drives))
     use_vcan = opts.can == "vcan" or (opts.can == "auto" and vcan_available())
     can_port = None if use_vcan else free_port()
     cmds = commands(opts, run_dir, can_port)

@@ -139,6 +139,8 @@ class EmulatedDrive:
         if self.quirks.silent or msg.is_remote_frame:
             return
         self.network.notify(msg.arbitration_id, bytearray(msg.data), msg.timestamp)
+        if msg.arbitration_id == 0x000:  # NMT: act at once (a lock-step rig may not be stepping yet)
+            self._nmt_step(time.monotonic())
 
     def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._master_beat_mono = time.monotonic()
