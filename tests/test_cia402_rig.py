@@ -127,6 +127,8 @@ def test_second_master_reads_the_drives_by_sdo_while_drilling_then_gateway_death
 
     elapsed_s = in_background(rig, until_both_stopped, poll_gateway=False, wall_step_s=STEP_S)
     assert isinstance(elapsed_s, float)
+    print(f"\ncia402 (one process): drives stopped {elapsed_s:.3f} s after the gateway went silent "
+          f"(consumer heartbeat {consumer_s} s)")
     assert consumer_s * 0.9 < elapsed_s <= consumer_s + 0.1, elapsed_s  # the drives waited, then stopped in time
     assert [d.heartbeat_timeouts for d in rig.drives.drives] == [n + 1 for n in timeouts_before]
     assert 0x8130 in rig.drives.hoist.active_emcy  # heartbeat-error EMCY
