@@ -217,7 +217,18 @@ def main() -> None:
     ap.add_argument("--max-s", type=int, default=9000, help="full-scale run length, s (classical needs ~4400)")
     ap.add_argument("--lab-max-s", type=float, default=700.0, help="lab run length, s (the block is 0.6 m)")
     ap.add_argument("--art3-max-s", type=int, default=8000, help="Article 3 run length, s")
+    ap.add_argument("--plants", default="full,lab,art3", help="comma-separated subset of full,lab,art3")
     args = ap.parse_args()
+    plants = set(args.plants.split(","))
+    if "full" in plants:
+        _full_scale(args)
+    if "lab" in plants:
+        _lab(args)
+    if "art3" in plants:
+        _art3(args)
+
+
+def _full_scale(args: argparse.Namespace) -> None:
     print(f"plant: Article 1 full-scale, optimum {ARTICLE1_LAW.j_optimum_kg(RPM, MU):.0f} kg; start {WOB0:.0f} kg;"
           f" A={AMPLITUDE:.0f} kg, P={PERIOD:.0f} s, gamma={GAIN:.0f}")  # fmt: skip
     for noisy in (False, True):
@@ -227,12 +238,18 @@ def main() -> None:
             results = {kind: run(kind, seed, noisy, args.max_s) for kind in KINDS}
             label = f"noisy seed {seed}" if noisy else "noise-free"
             print(_row(label, results, time.perf_counter() - t0, 0), flush=True)
+
+
+def _lab(args: argparse.Namespace) -> None:
     print(f"plant: Article 2 lab rig, concrete A, optimum {lab_j_optimum_kg():.2f} kg; start {LAB_WOB0:.0f} kg;"
           " A=2.5 kg, P=40 s, gamma=0.006 per 50 Hz sample")  # fmt: skip
     for seed in range(1, args.seeds + 1):
         t0 = time.perf_counter()
         results = {kind: run_lab(kind, seed, args.lab_max_s) for kind in KINDS}
         print(_row(f"lab seed {seed}", results, time.perf_counter() - t0, 2), flush=True)
+
+
+def _art3(args: argparse.Namespace) -> None:
     art3 = (("art3 A", FORMATION_A, 8000.0, 60.0), ("art3 AB", FORMATION_B, 13000.0, 90.0))
     for label, formation, wob0, rpm0 in art3:
         opt = art3_optimum(formation)
