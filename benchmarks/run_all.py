@@ -39,6 +39,7 @@ QUICK_ARGS: dict[str, list[str]] = {
     "simrig_rtf.py": ["--rig-seconds", "60"],
     "telemetry_recorder_cost.py": ["--rig-seconds", "300"],
     "lab_optimum.py": ["--seeds", "1"],
+    "lockstep_bench.py": ["--duration", "60"],
     "gateway": ["--samples", "100", "--rate-seconds", "0.5"],
 }
 
@@ -170,15 +171,31 @@ def recorder_rows(r: Run) -> list[Row]:
                 f"{_ratio(full, base)} the baseline")]
 
 
+def lockstep_rows(r: Run) -> list[Row]:
+    pat = r"^{} +rig +([\d.]+) s in +([\d.]+) s wall = +([\d.]+)x real time \(total ([\d.]+) s"
+    lock = re.search(pat.format(re.escape("lock-step (max)")), r.stdout, re.MULTILINE)
+    free = re.search(pat.format(re.escape("free-running 10x")), r.stdout, re.MULTILINE)
+    if not lock or not free:
+        return [Row("bench real-time factor, lock-step", "not measured", "-", "-")]
+    lrtf, frtf = float(lock.group(3)), float(free.group(3))
+    return [Row(f"bench real-time factor, lock-step `--speed max` ({float(lock.group(1)):.0f} s rig in "
+                f"{float(lock.group(2)):.0f} s wall, {float(lock.group(4)):.0f} s with start-up)",
+                f"{lrtf:.1f}x real time",
+                f"free-running 10x bench {frtf:.1f}x ({float(free.group(2)):.0f} s wall)",
+                f"{_ratio(lrtf, frtf, 2)} the free-running speed")]
+
+
 EXTRACTORS: dict[str, Callable[[Run], list[Row]]] = {
     "gateway": gateway_rows,
     "controller_step_cost.py": controller_rows,
     "simrig_rtf.py": simrig_rows,
     "es_convergence.py": es_rows,
     "telemetry_recorder_cost.py": recorder_rows,
+    "lockstep_bench.py": lockstep_rows,
 }
 #: Table order.
-ORDER = ("gateway", "controller_step_cost.py", "simrig_rtf.py", "es_convergence.py", "telemetry_recorder_cost.py")
+ORDER = ("gateway", "controller_step_cost.py", "simrig_rtf.py", "es_convergence.py", "telemetry_recorder_cost.py",
+         "lockstep_bench.py")
 
 
 def format_table(rows: list[Row]) -> str:
