@@ -148,7 +148,14 @@ class RigCodec:
         values[COUNTER_SIGNAL] = counter % COUNTER_MODULO
         values[CRC_SIGNAL] = 0
         try:
-            data = bytearray(msg.encode(values, scaling=True, padding=False, strict=True))
+            # Our own range check, then cantools without its (2.5x dearer) strict pass: the same
+            # frames are refused (missing signal, NaN, outside [min|max]), at a lock-step bench's
+            # ten frames per rig step.
+            for sig_name, lo, hi, _tol in self._ranges[msg.frame_id]:
+                value = values[sig_name]
+                if not lo <= value <= hi:
+                    raise ValueError(f'signal "{sig_name}" value {value} is outside [{lo}, {hi}]')
+            data = bytearray(msg.encode(values, scaling=True, padding=False, strict=False))
         except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as e:
             raise SignalRangeError(f'Cannot encode message "{name}": {e}') from e
         data[-1] = crc8_sae_j1850(bytes(data[:-1]))

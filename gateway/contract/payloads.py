@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -312,9 +312,9 @@ class Measurement:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_payload(self) -> bytes:
-        obj = asdict(self)
-        extra = obj.pop("extra")
-        obj.update(extra)
+        # Field by field, not dataclasses.asdict (its deep copy cost ~100 us per meas, every cycle).
+        obj = {name: getattr(self, name) for name in _MEAS_FIELDS}
+        obj.update(self.extra)
         return pack(obj)
 
     @classmethod
@@ -342,6 +342,10 @@ class Measurement:
                 setattr(meas, key, obj[key])
         meas.extra = {k: v for k, v in obj.items() if k not in known}
         return meas
+
+
+#: ``meas`` fields in wire order (everything but ``extra``, whose keys are merged in after them).
+_MEAS_FIELDS = tuple(f for f in Measurement.__dataclass_fields__ if f != "extra")
 
 
 def telemetry(data: bytes | bytearray | memoryview) -> dict[str, Any]:
