@@ -52,6 +52,8 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 FOUNDER_MODES = ("physical", "measured")
 #: Speed of a free-running bench when none is given.
 FREE_RUN_SPEED = 10.0
+#: Zenoh link lease of a lock-step bench's processes, ms (unless the options name one).
+LOCKSTEP_LEASE_MS = 10000
 #: A lock-step bench's wall-time bounds assume at least this speed (it runs 20-40x here).
 LOCKSTEP_BOUND_SPEED = 1.0
 #: SocketCAN interface used when present.
@@ -205,6 +207,10 @@ def commands(opts: BenchOptions, run_dir: Path, can_port: int | None) -> dict[st
     pace = "max" if not math.isfinite(opts.pace) else str(opts.pace)
     lockstep = ["--lockstep"] if opts.lockstep else []
     zargs = opts.zenoh_args
+    if opts.lockstep and not {"--lease-ms", "--zenoh-config"} & set(zargs):
+        # A hung peer is caught by the gateway's 1 s reply timeout already; the short default lease
+        # would turn a loaded machine's scheduling stall into a lost link (tokens gone, halts).
+        zargs = [*zargs, "--lease-ms", str(LOCKSTEP_LEASE_MS)]
     ctl = ["run", "-e", ep, *zargs, "--rig-id", opts.rig_id, "--exit-when-done", "--wall-duration", wall_s,
            "--max-resumes", str(BENCH_MAX_RESUMES), "--seeker", opts.seeker,
            "--wob0", str(opts.wob0_kg), "--rpm", str(opts.rpm), "--target-depth", str(opts.target_depth_m)]

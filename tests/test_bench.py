@@ -200,6 +200,8 @@ def test_lockstep_bench_starts_and_bounds_the_program_in_rig_time(tmp_path: Path
     ctl, sim = cmds["controller"], cmds["simrig"]
     assert "--start" in ctl and ctl[ctl.index("--duration") + 1] == "90.0" and "program" not in cmds
     assert "--lockstep" in sim and sim[sim.index("--speed") + 1] == "max"
+    for child in ("gateway", "controller", "recorder"):  # a loaded machine's stall is no lost link
+        assert cmds[child][cmds[child].index("--lease-ms") + 1] == "10000"
     real = tomllib.loads(gateway_config_text(LabRigConfig(), speed=float("inf"), lockstep=True))
     assert real["timeouts"] == {"watchdog_s": 0.5, "command_ttl_s": 0.25, "status_timeout_s": 0.1,
                                 "future_tolerance_s": 0.1}
