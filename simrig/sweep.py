@@ -102,8 +102,9 @@ def expand_grid(ns: argparse.Namespace) -> list[SweepRun]:
 
 def bench_options(run: SweepRun, base: BenchOptions, runs_dir: Path) -> BenchOptions:
     """The lock-step bench of one grid point (own endpoint; seeker overrides as a controller TOML)."""
+    # No live dashboard: runs side by side would fight over its port.
     opts = replace(base, out_dir=runs_dir, endpoint=f"tcp/127.0.0.1:{free_port()}", lockstep=True,
-                   extra_controller_args=list(base.extra_controller_args))
+                   extra_controller_args=list(base.extra_controller_args), web=None)
     for name, value in run.axes.items():
         opts = replace(opts, **{AXES[name][0]: value})
     if run.overrides:

@@ -20,7 +20,7 @@ from gateway.telemetry.reader import read_recording
 
 
 def _bench(out: Path, port: int, *args: str) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "simrig", "bench", "--lockstep", "--out", str(out),
+    cmd = [sys.executable, "-m", "simrig", "bench", "--lockstep", "--no-web", "--out", str(out),
            "--endpoint", f"tcp/127.0.0.1:{port}", *args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
 
