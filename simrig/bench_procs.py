@@ -63,7 +63,7 @@ class ProcessSet:
     #: recording then shows the gateway's reaction (its watchdog, in rig time).
     AFTER_CRASH_S = 3.0
     #: Telemetry tools (export, plot) must finish within this, s.
-    TOOL_TIMEOUT_S = 300.0
+    TOOL_TIMEOUT_S = 900.0  # a long run's MCAP export takes minutes on a loaded machine
 
     def __init__(self, run_dir: Path, keys: RigKeys, endpoint: str, out: TextIO) -> None:
         self.run_dir = run_dir
