@@ -3,6 +3,8 @@ beside rig.dbc, the shipped EDS files."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import canopen
 import pytest
 
@@ -117,3 +119,24 @@ def test_shipped_eds_holds_every_object_the_gateway_uses(name: str) -> None:
     for index in mapped:
         assert od[index].pdo_mappable, f"0x{index:04X} not PDO-mappable in {name}.eds"
     assert od[0x1000].default & 0xFFFF == 402
+
+
+def test_gateway_run_drives_flag_overrides_the_config_profile(tmp_path: Path) -> None:
+    from gateway.cli import build_parser, gateway_config
+
+    path = tmp_path / "gw.toml"
+    path.write_text('[drives]\nprofile = "rigbus"\n[drives.hoist]\nnode_id = 5\n')
+    args = build_parser().parse_args(["run", "-i", "virtual", "-c", "x", "--config", str(path), "--drives", "cia402"])
+    cfg = gateway_config(args)
+    assert cfg.drives.profile == "cia402" and cfg.drives.hoist.node_id == 5  # the rest of [drives] is kept
+    args = build_parser().parse_args(["run", "-i", "virtual", "-c", "x", "--config", str(path)])
+    assert gateway_config(args).drives.profile == "rigbus"
+
+
+def test_simrig_cli_offers_the_drive_profiles() -> None:
+    from simrig.cli import build_parser
+
+    ns = build_parser().parse_args(["run", "--drives", "cia402", "--serve-can", "127.0.0.1:0"])
+    assert ns.drives == "cia402"
+    ns = build_parser().parse_args(["bench", "--drives", "cia402"])
+    assert ns.drives == "cia402"
