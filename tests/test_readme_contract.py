@@ -1,32 +1,45 @@
-"""The README documents the contracts exactly: its frame map is the DBC's."""
+"""The README is for a newcomer, and the documented contract is the code's: generated parts in sync."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
-from gateway.dbc_doc import BEGIN_MARK, END_MARK, frame_map_markdown
+import pytest
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+from gateway.contract.keys import KEY_SPECS, RigKeys
+from gateway.contract_doc import CONTRACT_DOC, render
 
-
-def test_readme_frame_map_matches_dbc() -> None:
-    text = README.read_text()
-    start = text.index(BEGIN_MARK) + len(BEGIN_MARK) + 1
-    end = text.index(END_MARK)
-    assert text[start:end] == frame_map_markdown()
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 
-def test_readme_shows_the_two_commands() -> None:
-    text = README.read_text()
-    assert "make bench" in text and "make test" in text
+def test_readme_is_short_and_shows_the_two_commands_first() -> None:
+    lines = README.read_text().splitlines()
+    assert len(lines) <= 200
+    head = "\n".join(lines[:30])
+    assert "make bench" in head and "make test" in head
+    assert "python3-venv" in head and "make" in head
 
 
-def test_readme_is_built_from_the_component_docs() -> None:
-    """README.md is tools/build_readme.py's output: the contract sections are the docs' own."""
-    import importlib.util
+@pytest.mark.parametrize("doc", [README, *sorted((ROOT / "docs").glob("*.md")), ROOT / "deploy" / "README.md"],
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_exists(doc: Path) -> None:
+    missing = [target for target in LINK.findall(doc.read_text())
+               if "://" not in target and not target.startswith("mailto:") and not (doc.parent / target).exists()]
+    assert missing == []
 
-    spec = importlib.util.spec_from_file_location("build_readme", README.parent / "tools" / "build_readme.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert README.read_text() == module.build(), "run: python tools/build_readme.py"
+
+def test_contract_doc_frame_map_and_key_table_are_generated() -> None:
+    text = CONTRACT_DOC.read_text()
+    assert render(text) == text, "run: python -m gateway.contract_doc"
+
+
+def test_every_key_of_the_key_scheme_is_documented_once() -> None:
+    keys = RigKeys("x")
+    concrete = {getattr(keys, name)[len("rig/x/"):] for name in dir(RigKeys)
+                if isinstance(getattr(RigKeys, name), property) and "*" not in getattr(keys, name) and name != "root"}
+    documented = [spec.suffix for spec in KEY_SPECS]
+    assert len(documented) == len(set(documented))
+    assert set(documented) == concrete

@@ -35,6 +35,46 @@ DEFAULT_RIG_ID = "sim0"
 _RIG_ID_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 
+@dataclass(frozen=True)
+class KeySpec:
+    """One key of the rig's key space, as documented (``docs/contract.md`` is generated from these)."""
+
+    suffix: str  # after rig/<rig_id>/
+    kind: str  # "put" (publish/subscribe), "queryable", "liveliness"
+    writer: str  # who publishes / serves / holds it (the secure router's ACL enforces this)
+    reader: str
+    payload: str  # the typed class, or what the payload is
+    rate: str
+
+
+#: The whole key space of one rig: the single source of the documented key table.
+KEY_SPECS: tuple[KeySpec, ...] = (
+    KeySpec("cmd/hoist", "put", "controller", "gateway", "`HoistCommand` {mode, wob_kg | velocity_m_s, seq, t}",
+            ">= 2 Hz rig time while driving (watchdog 0.5 s); 10 Hz recommended"),
+    KeySpec("cmd/topdrive", "put", "controller", "gateway", "`TopdriveCommand` {rpm, seq, t}",
+            "on change or with the hoist stream"),
+    KeySpec("cmd/estop", "put", "controller, operator", "gateway", "`EstopCommand` {active, seq, t}; latches",
+            "on event"),
+    KeySpec("cmd/reset", "put", "controller, operator", "gateway", "`ResetCommand` {seq, t}", "on event"),
+    KeySpec("cmd/program", "put", "operator", "controller", "`ProgramCommand` {action: start | stop, seq, t}",
+            "on event"),
+    KeySpec("meas", "put", "gateway", "everyone", "`Measurement`", "one per rig cycle (50 Hz rig time)"),
+    KeySpec("state/gateway", "put", "gateway", "everyone", "`GatewayStatus`",
+            "5 Hz wall (>= 2 Hz) and on every state change"),
+    KeySpec("state/controller", "put", "controller", "everyone", "`ControllerStatus`", "on every program step"),
+    KeySpec("alive/gateway", "liveliness", "gateway", "everyone", "liveliness token", "while the gateway runs"),
+    KeySpec("alive/controller", "liveliness", "controller", "everyone", "liveliness token",
+            "while the controller runs"),
+    KeySpec("config/gateway", "queryable", "gateway", "everyone", "`GatewayConfigReport`", "on query"),
+    KeySpec("tare", "queryable", "gateway", "controller",
+            "reply {ok, tare_kg, previous_tare_kg, t} or {ok: false, error, reason, tare_kg}",
+            "on query; off bottom, hoist still only"),
+    KeySpec("lockstep/controller", "put", "controller", "gateway",
+            "`StepReply` {t, seq, cmd_seq}: done answering the meas of rig time t",
+            "only while meas.lockstep (simulated rigs)"),
+)
+
+
 def validate_rig_id(rig_id: str) -> str:
     """Return ``rig_id`` if it is a single safe key chunk, else raise :class:`ConfigError`."""
     if not isinstance(rig_id, str) or not _RIG_ID_RE.match(rig_id):
