@@ -42,6 +42,7 @@ from gateway.lockstep import TIME_RESOLUTION_S, LockstepGate
 from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
 from gateway.rxstream import LiveStreamTracker
+from gateway.snapshot import LinkSnapshot
 
 logger = logging.getLogger(__name__)
 #: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).
@@ -542,11 +543,24 @@ class Gateway:
 
     # --- telemetry ------------------------------------------------------------------------------
     def config_snapshot(self) -> dict[str, Any]:
-        return config_report(self)
+        return config_report(self.cfg, self.codec, self.bus_description)
+
+    def link_snapshot(self) -> LinkSnapshot:
+        """The I/O side of ``state/gateway``: link, clock source and every counter."""
+        return LinkSnapshot(
+            channel=self.link.channel_info or self.bus_description, clock_source=self.clock.source.value,
+            backoff_s=self.link.backoff_s, reconnects=self.health.reconnects, open_failures=self.link.open_failures,
+            outages=self.health.outages_snapshot(),
+            counters={**self.health.snapshot(), "dropped_events": self.dropped_events,
+                      "dropped_estop_events": self.estops.dropped, "estop_superseded": self.estops.superseded,
+                      "counter_resyncs": self.rx.resyncs, "counter_too_fast": self.rx.too_fast},
+            lockstep=self.lockstep.snapshot(),
+            drives=self.drives.snapshot(),
+        )
 
     def state_snapshot(self) -> dict[str, Any]:
         self._state_seq += 1
-        return state_report(self, self._state_seq)
+        return state_report(self.core.snapshot(), self.link_snapshot(), self.cfg.timeouts.watchdog_s, self._state_seq)
 
     def publish_state(self) -> None:
         if self.latch is not None:

@@ -31,6 +31,7 @@ from gateway.contract.states import (
 )
 from gateway.health import Health
 from gateway.measurement import build_measurement
+from gateway.rig_inputs import RigInputs
 from gateway.safety import (
     HoistAction,
     SafetyDecision,
@@ -38,6 +39,7 @@ from gateway.safety import (
     SafetySupervisor,
     TopdriveAction,
 )
+from gateway.snapshot import CoreSnapshot
 from gateway.tare import TareGuard, tare_request
 
 logger = logging.getLogger(__name__)
@@ -49,6 +51,8 @@ WATCHED_FRAMES = ("HOIST_STATUS", "TOPDRIVE_STATUS", "LOADCELL")
 #: switches), which must be as fresh as the drive status frames (status_timeout_s).
 SUPERVISED_FRAMES = (*WATCHED_FRAMES, "INTERLOCKS")
 CLOCK_FRAME = "RIG_CLOCK"
+#: Frames whose age ``state/gateway`` reports (``frame_ages_s``).
+REPORTED_AGES = (*WATCHED_FRAMES, CLOCK_FRAME, "INTERLOCKS")
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +99,7 @@ class ControlCore:
         self.hoist_cmd_own_s: float | None = None  # own time the hoist command was stamped at (or received)
         self.link_up = True
         self.signals: dict[str, dict[str, float]] = {}
+        self._rig: RigInputs | None = None  # decoded lazily from ``signals`` (frames come at ~250/s)
         self.rx_time_s: dict[str, float] = {}
         self.hoist_cmd: HoistCommand | None = None
         self.hoist_cmd_time_s: float | None = None
@@ -144,6 +149,7 @@ class ControlCore:
                 self.rig_time_s = reading.time_s
                 self.cycle_pending = True
         self.signals[frame.name] = frame.signals
+        self._rig = None
         if self.rig_time_s is not None:
             self.rx_time_s[frame.name] = self.rig_time_s
         self.rx_own_s[frame.name] = self.clock_guard.own_s(now_mono_s)
@@ -177,6 +183,7 @@ class ControlCore:
     def forget_frames(self) -> None:
         """After a link outage: nothing received before it counts as fresh."""
         self.signals.clear()
+        self._rig = None
         self.rx_time_s.clear()
         self.rx_own_s.clear()
         self.tare_guard.forget()
@@ -252,7 +259,7 @@ class ControlCore:
             self.health.resets_refused["interlocks_unknown"] += 1
             logger.warning("cmd/reset ignored: no fresh INTERLOCKS frame, the e-stop input is unknown")
             return
-        if self.signals["INTERLOCKS"].get("estop", 0):
+        if self.rig.estop:
             self.health.resets_refused["estop_pressed"] += 1
             logger.warning("cmd/reset ignored: the e-stop interlock is still pressed")
             return
@@ -266,6 +273,13 @@ class ControlCore:
         self.rpm_target = 0.0
         self.rpm_cmd_time_s = None
         self.gate.new_epoch(self.rig_time_s)
+
+    @property
+    def rig(self) -> RigInputs:
+        """The latest status signals, typed (the only decoding of DBC signal names)."""
+        if self._rig is None:
+            self._rig = RigInputs.from_signals(self.signals)
+        return self._rig
 
     # --- the cycle -------------------------------------------------------------------------------
     def frame_age_s(self, name: str) -> float | None:
@@ -282,9 +296,7 @@ class ControlCore:
         return own if rig_age_s is None else max(rig_age_s, own)
 
     def _inputs(self, now_s: float) -> SafetyInputs:
-        hoist = self.signals.get("HOIST_STATUS", {})
-        td = self.signals.get("TOPDRIVE_STATUS", {})
-        io = self.signals.get("INTERLOCKS", {})
+        rig = self.rig
         cmd_age = None if self.hoist_cmd_time_s is None else now_s - self.hoist_cmd_time_s
         to = self.cfg.timeouts
         return SafetyInputs(
@@ -295,16 +307,16 @@ class ControlCore:
             status_ages_s={name: self.own_age_s(self.frame_age_s(name), self.rx_own_s.get(name), to.status_timeout_s)
                            for name in SUPERVISED_FRAMES},
             clock_faults=tuple(self.clock_guard.faults(self.mono_s)),
-            estop_input=bool(io.get("estop", 0)),
-            hoist_fault=int(hoist.get("fault", 0)),
-            topdrive_fault=int(td.get("fault", 0)),
-            hoist_state=int(hoist.get("state", 1)),
-            topdrive_state=int(td.get("state", 1)),
+            estop_input=rig.estop,
+            hoist_fault=int(rig.hoist_fault),
+            topdrive_fault=int(rig.topdrive_fault),
+            hoist_state=rig.hoist_state,
+            topdrive_state=rig.topdrive_state,
             wob_filt_kg=self.wob_filter.value or 0.0,
-            block_pos_m=hoist.get("position", 0.0),
-            rpm=td.get("rpm", 0.0),
-            upper_limit=bool(io.get("upper_limit", 0)),
-            loadcell_overload=bool(self.signals.get("LOADCELL", {}).get("overload", 0)),
+            block_pos_m=rig.block_pos_m if rig.block_pos_m is not None else 0.0,
+            rpm=rig.rpm,
+            upper_limit=rig.upper_limit,
+            loadcell_overload=rig.loadcell_overload,
             drive_conditions=self.drive_conditions,
         )
 
@@ -319,11 +331,11 @@ class ControlCore:
         dt = 0.0 if self._last_cycle_s is None else min(self.MAX_DT_S, max(0.0, now - self._last_cycle_s))
         self._last_cycle_s = now
         self.health.cycles += 1
-        hookload = self.signals.get("LOADCELL", {}).get("hookload")
+        hookload = self.rig.hookload_kg
         if hookload is not None:
             self.wob_filter.step(hookload - self.tare_kg, dt)
             self.tare_guard.on_sample(now, hookload)
-        self.torque_filter.step(self.signals.get("TOPDRIVE_STATUS", {}).get("torque", 0.0), dt)
+        self.torque_filter.step(self.rig.torque_nm, dt)
         previous_state = self.supervisor.state
         self.decision = self.supervisor.step(self._inputs(now))
         if self.decision.state is not previous_state:
@@ -345,10 +357,11 @@ class ControlCore:
         """
         if self.decision.state is GatewayState.ESTOP or now_s - self._last_auto_reset_s < self.AUTO_RESET_INTERVAL_S:
             return
-        faults = [int(self.signals.get(n, {}).get("fault", 0)) for n in ("HOIST_STATUS", "TOPDRIVE_STATUS")]
-        others = faults[0] & HOIST_STOP_FAULTS or faults[1] & TOPDRIVE_STOP_FAULTS
-        if (faults[0] & HoistFault.COMM_TIMEOUT or faults[1] & TopdriveFault.COMM_TIMEOUT) and not others:
-            logger.warning("drive comm_timeout latched (faults 0x%02X/0x%02X): sending a reset pulse", *faults)
+        hoist, td = self.rig.hoist_fault, self.rig.topdrive_fault
+        others = hoist & HOIST_STOP_FAULTS or td & TOPDRIVE_STOP_FAULTS
+        if (HoistFault.COMM_TIMEOUT in hoist or TopdriveFault.COMM_TIMEOUT in td) and not others:
+            logger.warning("drive comm_timeout latched (faults 0x%02X/0x%02X): sending a reset pulse",
+                           int(hoist), int(td))
             self._reset_cycles = 1
             self._last_auto_reset_s = now_s
             self.auto_resets += 1
@@ -390,10 +403,9 @@ class ControlCore:
         else:
             v = 0.0
         v = min(lim.max_hoist_speed_m_s, max(-lim.max_hoist_speed_m_s, v))
-        io = self.signals.get("INTERLOCKS", {})
-        pos = self.signals.get("HOIST_STATUS", {}).get("position")
-        at_bottom = bool(io.get("lower_limit", 0)) or (pos is not None and pos >= lim.travel_max_m)
-        at_top = bool(io.get("upper_limit", 0)) or (pos is not None and pos <= lim.travel_min_m)
+        pos = self.rig.block_pos_m
+        at_bottom = self.rig.lower_limit or (pos is not None and pos >= lim.travel_max_m)
+        at_top = self.rig.upper_limit or (pos is not None and pos <= lim.travel_min_m)
         if (v > 0 and at_bottom) or (v < 0 and at_top):
             if dt_s > 0:
                 self.health.interlock_clamps += 1
@@ -403,7 +415,7 @@ class ControlCore:
         # build-up, e.g. a velocity-mode approach onto a bit already on bottom).
         # Judged with the configured frame weight too (whichever tare shows more WOB): a tare can
         # move the zero by max_tare_drift_kg, the limit on the true WOB does not move with it.
-        hookload = self.signals.get("LOADCELL", {}).get("hookload")
+        hookload = self.rig.hookload_kg
         lowest_tare_kg = min(self.tare_kg, self.cfg.loadcell.tare_kg)
         raw_wob_kg = hookload - lowest_tare_kg if hookload is not None else 0.0
         filt_wob_kg = (self.wob_filter.value or 0.0) + self.tare_kg - lowest_tare_kg
@@ -432,9 +444,26 @@ class ControlCore:
     def on_bottom(self) -> bool:
         return (self.wob_filter.value or 0.0) > self.cfg.loadcell.on_bottom_kg
 
+    def snapshot(self) -> CoreSnapshot:
+        """A frozen view of the core now (what ``meas`` and ``state/gateway`` are built from)."""
+        d = self.decision
+        age = None
+        if self.hoist_cmd_time_s is not None and self.rig_time_s is not None:
+            age = self.rig_time_s - self.hoist_cmd_time_s
+        return CoreSnapshot(
+            t_s=self.rig_time_s, meas_seq=self.meas_seq, inputs=self.rig,
+            tare_kg=self.tare_kg, wob_filt_kg=self.wob_filter.value or 0.0,
+            torque_filt_nm=self.torque_filter.value or 0.0, on_bottom=self.on_bottom, state=d.state,
+            phase=d.phase, reasons=d.reasons, speed=self.speed, link_up=self.link_up, hoist_cmd=self.hoist_cmd,
+            hoist_cmd_age_s=age, rpm_target=self.rpm_target, rpm_out=self.rpm_out,
+            velocity_out_m_s=self.velocity_out_m_s,
+            frame_ages_s={name: self.frame_age_s(name) for name in REPORTED_AGES},
+            autodriller=self.autodriller.components,
+        )
+
     def measurement(self, now_s: float) -> Measurement:
         """The ``meas`` sample of this cycle (see :func:`gateway.measurement.build_measurement`)."""
-        meas = build_measurement(self, now_s)
+        meas = build_measurement(self.snapshot(), now_s)
         self.meas_seq += 1
         return meas
 

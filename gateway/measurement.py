@@ -1,4 +1,4 @@
-"""The ``meas`` map of one cycle, from the latest decoded frames and the control core's state.
+"""The ``meas`` map of one cycle: a pure function of the control core's snapshot.
 
 Field names and units are the Zenoh contract (:class:`gateway.contract.payloads.Measurement`,
 ``docs/gateway.md``); no I/O here.
@@ -6,33 +6,24 @@ Field names and units are the Zenoh contract (:class:`gateway.contract.payloads.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from gateway.contract.payloads import Measurement
 from gateway.contract.states import TopdriveFault
-
-if TYPE_CHECKING:
-    from gateway.control import ControlCore
+from gateway.snapshot import CoreSnapshot
 
 
-def build_measurement(core: ControlCore, now_s: float) -> Measurement:
-    """``meas`` at rig time ``now_s`` (``seq`` is the core's current ``meas_seq``)."""
-    s = core.signals
-    load, hoist, td = s.get("LOADCELL", {}), s.get("HOIST_STATUS", {}), s.get("TOPDRIVE_STATUS", {})
-    io, pump = s.get("INTERLOCKS", {}), s.get("PUMP_STATUS", {})
-    hookload = load.get("hookload", 0.0)
-    meas = Measurement(
-        t=now_s, seq=core.meas_seq, wob_kg=hookload - core.tare_kg, hookload_kg=hookload,
-        block_pos_m=hoist.get("position", 0.0), hoist_vel_m_s=hoist.get("velocity", 0.0),
-        rpm=td.get("rpm", 0.0), torque_nm=td.get("torque", 0.0), flow_lpm=pump.get("flow", 0.0),
-        on_bottom=core.on_bottom, wob_filt_kg=core.wob_filter.value or 0.0, tare_kg=core.tare_kg,
-        state=str(core.decision.state), estop=bool(io.get("estop", 0)),
-        upper_limit=bool(io.get("upper_limit", 0)), lower_limit=bool(io.get("lower_limit", 0)),
-        target_depth=bool(io.get("target_depth", 0)), stall=bool(int(td.get("fault", 0)) & TopdriveFault.STALL),
-        hoist_fault=int(hoist.get("fault", 0)), topdrive_fault=int(td.get("fault", 0)), speed=core.speed,
-        lockstep=bool(s.get("RIG_CLOCK", {}).get("lockstep", 0)),
-        extra={"hoist_cmd_m_s": core.velocity_out_m_s, "rpm_cmd": core.rpm_out,
-               "torque_filt_nm": core.torque_filter.value or 0.0, "pressure_bar": pump.get("pressure", 0.0)},
+def build_measurement(snap: CoreSnapshot, now_s: float) -> Measurement:
+    """``meas`` at rig time ``now_s`` (``seq`` is the snapshot's ``meas_seq``)."""
+    rig = snap.inputs
+    hookload = rig.hookload_kg if rig.hookload_kg is not None else 0.0
+    return Measurement(
+        t=now_s, seq=snap.meas_seq, wob_kg=hookload - snap.tare_kg, hookload_kg=hookload,
+        block_pos_m=rig.block_pos_m if rig.block_pos_m is not None else 0.0, hoist_vel_m_s=rig.hoist_vel_m_s,
+        rpm=rig.rpm, torque_nm=rig.torque_nm, flow_lpm=rig.flow_lpm,
+        on_bottom=snap.on_bottom, wob_filt_kg=snap.wob_filt_kg, tare_kg=snap.tare_kg,
+        state=str(snap.state), estop=rig.estop, upper_limit=rig.upper_limit, lower_limit=rig.lower_limit,
+        target_depth=rig.target_depth, stall=TopdriveFault.STALL in rig.topdrive_fault,
+        hoist_fault=int(rig.hoist_fault), topdrive_fault=int(rig.topdrive_fault), speed=snap.speed,
+        lockstep=rig.clock_lockstep,
+        extra={"hoist_cmd_m_s": snap.velocity_out_m_s, "rpm_cmd": snap.rpm_out,
+               "torque_filt_nm": snap.torque_filt_nm, "pressure_bar": rig.pressure_bar},
     )
-    return meas
-

@@ -139,8 +139,7 @@ def tare_request(core: ControlCore) -> dict[str, Any]:
     """
     limit = core.cfg.timeouts.status_timeout_s
     load_age, hoist_age = core.frame_age_s("LOADCELL"), core.frame_age_s("HOIST_STATUS")
-    load = core.signals.get("LOADCELL", {})
-    hoist = core.signals.get("HOIST_STATUS", {})
+    rig = core.rig
     filtered_wob = core.wob_filter.value
     cmd = core.hoist_cmd if core.supervisor.state is GatewayState.ACTIVE else None
     lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
@@ -148,12 +147,12 @@ def tare_request(core: ControlCore) -> dict[str, Any]:
     filtered_hookload = None if filtered_wob is None else filtered_wob + core.tare_kg
     inputs = TareInputs(
         now_s=core.rig_time_s if core.rig_time_s is not None else 0.0,
-        loadcell_fresh=load_age is not None and load_age <= limit and "hookload" in load,
+        loadcell_fresh=load_age is not None and load_age <= limit and rig.hookload_kg is not None,
         hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
-        overload=bool(load.get("overload", 0)),
+        overload=rig.loadcell_overload,
         filtered_hookload_kg=filtered_hookload,
         filtered_wob_kg=filtered_wob or 0.0,
-        hoist_velocity_m_s=float(hoist.get("velocity", 0.0)),
+        hoist_velocity_m_s=rig.hoist_vel_m_s,
         lowering_commanded=lowering,
     )
     refusal, message = core.tare_guard.judge(inputs)
