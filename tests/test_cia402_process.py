@@ -4,7 +4,8 @@ A contract-only client holds 20 kg WOB at 200 rpm in concrete A; a held-out CANo
 ``canopen.RemoteNode`` over python-can-remote, the shipped EDS) reads statusword 0x6041, mode
 display 0x6061 and velocity actual 0x606C of nodes 2 and 3 by SDO while it drills. Then the gateway
 is SIGKILLed and the master times both drives to quick stop / not operation enabled and velocity
-actual 0: within the consumer heartbeat time (0x1016, 250 ms by default) + 100 ms. Loopback only.
+actual 0: within the consumer heartbeat time (0x1016, 250 ms by default) + 100 ms. A restarted
+gateway boots and enables them again. Loopback only.
 """
 
 from __future__ import annotations
@@ -92,6 +93,23 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
         assert set(stopped_s) == {2, 3}
         assert max(stopped_s.values()) <= consumer_s + 0.1, stopped_s
         assert decode_statusword(master[2].sdo[0x6041].raw) in (State402.QUICK_STOP_ACTIVE, State402.SWITCH_ON_DISABLED)
+
+        # A restarted gateway boots the drives again (NMT reset communication, SDO configuration) and
+        # enables them; nothing moves until a fresh command.
+        gw.stop()
+        gw = spawn(gateway_args(can_url, endpoint, "--drives", "cia402"), tmp_path / "gateway2.log")
+
+        def drives_enabled() -> bool:
+            st = client.last_state() if client.states else {}
+            d = st.get("drives", {})
+            return st.get("state") == "IDLE" and all(d.get(a, {}).get("state") == "OPERATION_ENABLED"
+                                                     for a in ("hoist", "topdrive"))
+
+        deadline = time.monotonic() + 30.0
+        while not drives_enabled() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert drives_enabled(), client.last_state() if client.states else "no state/gateway"
+        assert all(decode_statusword(master[n].sdo[0x6041].raw) is State402.OPERATION_ENABLED for n in (2, 3))
     finally:
         if network is not None:
             network.disconnect()
