@@ -137,7 +137,7 @@ def _mean_finite(values: list[float]) -> tuple[float | None, int]:
 def es_rows(r: Run) -> list[Row]:
     rows = []
     num = r"([\d.]+|nan|inf) s \(base\s+([\d.]+) kg\)"
-    tail = rf": proposed\s+{num}\s+classical\s+{num}\s+warm\s+{num}"
+    tail = rf":\s+proposed\s+{num}\s+classical\s+{num}\s+warm\s+{num}"
     plants = (("Article 1 full scale", r"noisy seed \d+" + tail), ("Article 2 lab", r"lab seed \d+" + tail),
               ("Article 3 formation A", r"art3 A seed \d+" + tail), ("Article 3 A -> B", r"art3 AB seed \d+" + tail))
     for plant, pattern in plants:
