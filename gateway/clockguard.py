@@ -30,6 +30,11 @@ of wall time, which the scheduler of a loaded machine takes now and then between
 :meth:`~RigClockGuard.own_at` maps a rig time to the own time at
 which the gateway first saw the rig there, so a command stamped ``t`` can be aged by the
 gateway's clock (:meth:`~RigClockGuard.own_age_s`).
+
+**Lock-step** (RIG_CLOCK ``lockstep`` = 1, a simulator that steps only when every participant
+has answered): rig time then stands still whenever any participant is slow, so the own-time
+timeouts and the silence check are off and rig time rules (``gateway/lockstep.py`` judges a
+silent lock-step rig); frozen, jump and a zero speed are still faults. A real rig never sets it.
 """
 
 from __future__ import annotations
@@ -82,6 +87,7 @@ class RigClockGuard:
         self._speed_bad = False
         self._held_total_s = 0.0
         self._held_since: float | None = None
+        self.lockstep = False  # the last RIG_CLOCK asked for lock-step (a simulator that waits for us)
         self.reset()
 
     def reset(self) -> None:
@@ -132,6 +138,8 @@ class RigClockGuard:
         ``min_own_timeout_s`` (below that floor it is capped at the limit).
         """
         age = own_elapsed_s * self.speed_eff
+        if self.lockstep:  # the rig's time stands still while any participant is slow: rig time rules
+            return min(age, limit_s)
         return age if own_elapsed_s > self.cfg.min_own_timeout_s else min(age, limit_s)
 
     def own_at(self, t_s: float) -> float | None:
@@ -165,6 +173,7 @@ class RigClockGuard:
         cfg = self.cfg
         t = self._unwrap.unwrap(wire_time_s)
         own = self.own_s(now_mono_s)
+        self.lockstep = lockstep
         top = math.inf if lockstep else cfg.max_speed
         self._speed_bad = not (math.isfinite(speed) and cfg.min_speed <= speed <= top)
         if self._speed_bad:
@@ -172,7 +181,7 @@ class RigClockGuard:
         self.declared_speed = speed
         last = self._last_t
         back = 0.0
-        if self._last_own is not None and own - self._last_own > self.cfg.silent_after_s:
+        if self._last_own is not None and not lockstep and own - self._last_own > self.cfg.silent_after_s:
             self._raise(ClockFault.SILENT, now_mono_s)  # a silence ended with this frame
         if last is None or t > last:
             if last is not None and self._forward_jump(t, own):
@@ -240,7 +249,9 @@ class RigClockGuard:
 
     def faults(self, now_mono_s: float) -> list[str]:
         """The clock faults raised at ``now_mono_s`` (sorted reasons; empty when the clock is trusted)."""
-        if self._last_own is not None and self.own_s(now_mono_s) - self._last_own > self.cfg.silent_after_s:
+        # A lock-step rig is silent whenever a participant is slow; gateway/lockstep.py judges its silence.
+        if self._last_own is not None and not self.lockstep and \
+                self.own_s(now_mono_s) - self._last_own > self.cfg.silent_after_s:
             self._raise(ClockFault.SILENT, now_mono_s)
         if self._frozen:
             self._raise(ClockFault.FROZEN, now_mono_s)

@@ -192,3 +192,12 @@ def test_a_lockstep_rig_may_declare_any_finite_speed_above_the_bound() -> None:
     assert g.faults(0.0) == [] and g.speed_eff == CFG.max_speed
     g.on_frame(1.02, 0.0, 0.001, lockstep=True)
     assert g.faults(0.001) == [ClockFault.SPEED]  # 0 is still no speed
+
+
+def test_lockstep_rig_time_rules_no_own_time_timeouts_no_silence() -> None:
+    g = RigClockGuard(CFG)
+    g.on_frame(1.0, 327.67, 0.0, lockstep=True)
+    assert g.own_age_rig_s(5.0, 0.46) == 0.46  # however long a participant took: never over the limit
+    assert g.faults(10.0) == []  # no rig_clock:silent: the lock-step gate judges a silent rig
+    g.on_frame(1.02, 1.0, 10.0, lockstep=False)  # the rig left lock-step
+    assert g.own_age_rig_s(0.5, 0.46) == 0.5
