@@ -338,8 +338,6 @@ class Gateway:
             now = time.monotonic()
             if self.lockstep.holding:
                 self._lockstep_poll(now)
-            if self.lockstep.active:
-                self._lockstep_own_time()
             self._tick_drives(now)
             self._fallback_clock(self.monotonic())
             if now >= next_state:
@@ -383,7 +381,6 @@ class Gateway:
         if frame.name == "RIG_CLOCK":
             lockstep = frame.signals.get("lockstep", 0) >= 0.5
             self.lockstep.on_clock(lockstep, now_mono)
-            self._lockstep_own_time()
             if lockstep and frame.signals["time"] < TIME_RESOLUTION_S / 2:
                 self._lockstep_hello(frame.signals["time"])
                 return  # a start-up clock frame is no rig step: the core never sees it
@@ -432,7 +429,8 @@ class Gateway:
         if rig_step and gate.active and gate.started and meas is not None \
                 and self._send_frame("STEP_ACK", {"time": meas.t}):
             gate.acked(meas.t, time.monotonic())
-            self._lockstep_own_time()
+            # Held for the controller: the rig waits for us, so this is no time of the rig's.
+            self.core.clock_guard.set_held(gate.holding, self.monotonic())
 
     def _send(self, commands: DriveCommands) -> None:
         if not self.link.up:
@@ -500,20 +498,10 @@ class Gateway:
                                self.cfg.lockstep.reply_timeout_s)
             self._release_held()
 
-    def _lockstep_own_time(self) -> None:
-        """A lock-step rig's clock is not the gateway's own time while the rig waits for anyone.
-
-        Between two steps of a lock-step rig nothing moves, whoever is slow (we, our controller,
-        the rig process itself): the own-time rules (command age, watchdog, rig_clock:silent /
-        frozen) count only once the rig has been silent ``lockstep.clock_timeout_s`` after its last
-        step (``LockstepGate.clock_expected``), i.e. when it is gone; rig-time rules act throughout.
-        """
-        self.core.clock_guard.set_held(not self.lockstep.clock_expected(time.monotonic()), self.monotonic())
-
     def _release_held(self) -> None:
         """Let the held frames through, in order (a cycle among them may start the next hold)."""
         held, self._held = self._held, []
-        self._lockstep_own_time()
+        self.core.clock_guard.set_held(False, self.monotonic())
         for msg in held:
             self._handle_frame(msg)
 

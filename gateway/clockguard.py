@@ -184,9 +184,7 @@ class RigClockGuard:
         if self._last_own is not None and not lockstep and own - self._last_own > self.cfg.silent_after_s:
             self._raise(ClockFault.SILENT, now_mono_s)  # a silence ended with this frame
         if last is None or t > last:
-            # A lock-step rig cannot run ahead (it steps on the gateway's STEP_ACK), and while it
-            # waits for anyone the gateway's own time stands still (bridge._lockstep_own_time).
-            if last is not None and not lockstep and self._forward_jump(t, own):
+            if last is not None and self._forward_jump(t, own):
                 self._raise(ClockFault.JUMP, now_mono_s)
             self._frozen = False
             self._advance_own = own
