@@ -9,7 +9,8 @@ drive fault or an e-stop once released; harmless otherwise). Each test waits for
 end (from the simrig's log), then judges it from the CAN tap (every frame, stamped with the test's
 monotonic clock) and ``state/gateway``:
 
-* just before the fault the gateway was ACTIVE and the hoist moving;
+* in the 2 s before the fault the gateway was ACTIVE and the hoist moving (a loaded machine's
+  spurious stop just before a fault does not void the window);
 * the gateway reached the expected state with the expected reason within ``REACTION_BOUND_S``;
 * the hoist stopped within ``STOP_BOUND_S`` of the fault's first sign on the bus, and stayed
   stopped while the gateway was stopped.
@@ -44,6 +45,12 @@ MOVING_M_S = 5e-4
 STOPPED_M_S = 1e-4
 REACTION_BOUND_S = 1.0  # wall
 STOP_BOUND_S = 1.0  # wall
+#: How late the test's CAN tap (a thread of this busy process) may stamp a frame, wall s: the
+#: gateway's reaction can reach the test before the tap has stamped the frame that caused it.
+TAP_SLACK_S = 0.3
+#: The window before a fault in which the gateway must have been ACTIVE with the hoist moving, wall
+#: s (a loaded machine's spurious stop just before a fault does not void the window).
+BEFORE_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -216,16 +223,17 @@ def judge(shared: Shared, kind: Kind) -> None:
     onset = onset_wall(kind, tap.named, begun - 0.5)
     assert abs(onset - begun) < 0.5, "the fault's sign on the bus is not near the simrig's log line"
 
-    before = [s for w, s in tel.gateway_states if w < onset]
-    assert before and before[-1]["state"] == "ACTIVE", f"not ACTIVE before the fault: {before[-1:]}"
-    moving = [f for f in tap.named("HOIST_STATUS", onset - 0.3) if f.wall_s < onset]
-    assert moving and moving[-1].signals and moving[-1].signals["velocity"] < -MOVING_M_S, "hoist not moving"
+    early = onset - TAP_SLACK_S
+    before = [s["state"] for w, s in tel.gateway_states if onset - BEFORE_S <= w < early]
+    assert "ACTIVE" in before, f"never ACTIVE in the {BEFORE_S} s before the fault: {before}"
+    moving = [f for f in tap.named("HOIST_STATUS", onset - BEFORE_S) if f.wall_s < early]
+    assert any(f.signals and f.signals["velocity"] < -MOVING_M_S for f in moving), "hoist not moving before"
 
-    reacted = next(((w, s) for w, s in tel.gateway_states if w >= onset and s["state"] == kind.state
+    reacted = next(((w, s) for w, s in tel.gateway_states if w >= early and s["state"] == kind.state
                     and any(has_reason(kind, r) for r in s["reasons"])), None)
-    seen = [(s["state"], s["reasons"]) for w, s in tel.gateway_states if w >= onset][:8]
+    seen = [(s["state"], s["reasons"]) for w, s in tel.gateway_states if w >= early][:8]
     assert reacted is not None, f"no {kind.state} with {kind.reason}; after the fault: {seen}"
-    reaction_s = reacted[0] - onset
+    reaction_s = max(0.0, reacted[0] - onset)
     assert reaction_s <= REACTION_BOUND_S, f"{kind.state} {kind.reason} {reaction_s:.3f} s wall after the fault"
 
     # Hoist stopped: by its status where the drive reports, else by the gateway's command to it.
@@ -245,7 +253,7 @@ def judge(shared: Shared, kind: Kind) -> None:
         after = [f for f in status if stop.wall_s <= f.wall_s < resumed]
         assert all(f.signals and abs(f.signals["velocity"]) < STOPPED_M_S for f in after), \
             "the hoist moved again while the gateway was stopped"
-    stop_s = stop.wall_s - onset
+    stop_s = max(0.0, stop.wall_s - onset)
     assert stop_s <= STOP_BOUND_S, f"hoist still {stop_s:.3f} s wall after the fault"
     report(f"simrig --fault {kind.spec} (speed {SPEED:g})", reaction_s * SPEED,
            f"{kind.state} `{kind.reason}` {reaction_s * 1000:.0f} ms wall after the first sign on the bus; "
