@@ -120,6 +120,7 @@ class Gateway:
         # Lock-step (only if the rig asks for it): frames held for the controller's reply, and the
         # seq of the last cmd/hoist and cmd/topdrive handled (a reply names the seq it answered with).
         self.lockstep = LockstepGate(cfg.lockstep)
+        self._lockstep_refused = False  # logged once: a rig asked for lock-step we do not allow
         self._held: list[can.Message] = []
         self._handled_seq = {CommandKind.HOIST: 0, CommandKind.TOPDRIVE: 0}
 
@@ -379,7 +380,11 @@ class Gateway:
     def _ingest(self, frame: DecodedFrame, msg: can.Message, now_mono: float) -> None:
         self.core.drive_conditions = self.drives.conditions(now_mono)
         if frame.name == "RIG_CLOCK":
-            lockstep = frame.signals.get("lockstep", 0) >= 0.5
+            lockstep = self.core.lockstep_granted(frame.signals)
+            if frame.signals.get("lockstep", 0) >= 0.5 and not lockstep and not self._lockstep_refused:
+                self._lockstep_refused = True
+                logger.error("the rig asks for lock-step rig time but [lockstep] allowed is false: ignored "
+                             "(rig time and the gateway's own clock both bound every timeout)")
             self.lockstep.on_clock(lockstep, now_mono)
             if lockstep and frame.signals["time"] < TIME_RESOLUTION_S / 2:
                 self._lockstep_hello(frame.signals["time"])

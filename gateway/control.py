@@ -134,7 +134,7 @@ class ControlCore:
         if frame.name == CLOCK_FRAME:
             sig = frame.signals
             reading = self.clock_guard.on_frame(sig["time"], sig.get("speed", 1.0), now_mono_s,
-                                                lockstep=sig.get("lockstep", 0) >= 0.5)
+                                                lockstep=self.lockstep_granted(sig))
             self.speed = reading.speed
             if self.cycle_pending:
                 results.append(self.cycle(now_mono_s))
@@ -273,6 +273,10 @@ class ControlCore:
         self.rpm_target = 0.0
         self.rpm_cmd_time_s = None
         self.gate.new_epoch(self.rig_time_s)
+
+    def lockstep_granted(self, clock_signals: dict[str, float]) -> bool:
+        """Whether this RIG_CLOCK's lock-step request is honoured (only if ``[lockstep] allowed``)."""
+        return clock_signals.get("lockstep", 0) >= 0.5 and self.cfg.lockstep.allowed
 
     @property
     def rig(self) -> RigInputs:
@@ -455,7 +459,8 @@ class ControlCore:
             tare_kg=self.tare_kg, wob_filt_kg=self.wob_filter.value or 0.0,
             torque_filt_nm=self.torque_filter.value or 0.0, on_bottom=self.on_bottom, state=d.state,
             phase=d.phase, reasons=d.reasons, speed=self.speed, link_up=self.link_up, hoist_cmd=self.hoist_cmd,
-            hoist_cmd_age_s=age, rpm_target=self.rpm_target, rpm_out=self.rpm_out,
+            hoist_cmd_age_s=age, lockstep=self.rig.clock_lockstep and self.cfg.lockstep.allowed,
+            rpm_target=self.rpm_target, rpm_out=self.rpm_out,
             velocity_out_m_s=self.velocity_out_m_s,
             frame_ages_s={name: self.frame_age_s(name) for name in REPORTED_AGES},
             autodriller=self.autodriller.components,

@@ -32,6 +32,10 @@ TIME_RESOLUTION_S = 0.001
 class LockstepConfig:
     """``[lockstep]`` of the gateway config (wall seconds: they bound waiting, not rig behaviour)."""
 
+    #: Honour a rig's lock-step request at all. Off on a real rig's gateway (the default): a rig
+    #: that sets RIG_CLOCK ``lockstep`` then gets no STEP_ACK and, more important, cannot switch
+    #: off the own-time watchdog and clock checks. ``simrig bench`` turns it on for its own gateway.
+    allowed: bool = False
     reply_timeout_s: float = 1.0  # wait this long for the controller's answer to a step, then run on
     start_timeout_s: float = 60.0  # start rig time without a controller after this long
     clock_timeout_s: float = 5.0  # rig silent this long after its last step or our release: it is gone

@@ -23,7 +23,7 @@ def build_measurement(snap: CoreSnapshot, now_s: float) -> Measurement:
         state=str(snap.state), estop=rig.estop, upper_limit=rig.upper_limit, lower_limit=rig.lower_limit,
         target_depth=rig.target_depth, stall=TopdriveFault.STALL in rig.topdrive_fault,
         hoist_fault=int(rig.hoist_fault), topdrive_fault=int(rig.topdrive_fault), speed=snap.speed,
-        lockstep=rig.clock_lockstep,
+        lockstep=snap.lockstep,
         extra={"hoist_cmd_m_s": snap.velocity_out_m_s, "rpm_cmd": snap.rpm_out,
                "torque_filt_nm": snap.torque_filt_nm, "pressure_bar": rig.pressure_bar},
     )

@@ -39,6 +39,7 @@ class CoreSnapshot:
     link_up: bool
     hoist_cmd: HoistCommand | None
     hoist_cmd_age_s: float | None  # rig s since the stamp of the hoist command in force
+    lockstep: bool  # the rig asks for lock-step and the gateway's config allows it
     rpm_target: float
     rpm_out: float
     velocity_out_m_s: float

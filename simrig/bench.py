@@ -175,6 +175,8 @@ def gateway_config_text(rig: LabRigConfig, speed: float, lockstep: bool = False,
                f"[timeouts]  # defaults x {k:g} for speed {speed:g}\n")
             + f"watchdog_s = {0.5 * k:g}\ncommand_ttl_s = {0.25 * k:g}\nstatus_timeout_s = {0.1 * k:g}\n"
             f"future_tolerance_s = {0.1 * k:g}\n"
+            + ("[lockstep]  # this gateway serves a simulated rig: honour its lock-step request\nallowed = true\n"
+               if lockstep else "")
             + (BENCH_CIA402_TABLE if drives == "cia402" else ""))
 
 

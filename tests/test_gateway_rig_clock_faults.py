@@ -239,3 +239,24 @@ def test_no_lift_off_on_a_clock_that_is_not_trusted(clock_fault: bool) -> None:
     reasons = {r for _, st, rs in plant.states[n:] for r in rs}
     assert ("rig_clock:jump" in reasons) is clock_fault
     assert lifted is not clock_fault
+
+
+def test_a_rig_asking_for_lock_step_cannot_stretch_the_watchdog_on_a_rig_gateway() -> None:
+    """RIG_CLOCK ``lockstep`` = 1 with a slow clock: the default config does not honour lock-step,
+    so the own-time watchdog still stops the hoist (only ``[lockstep] allowed`` trusts the rig's pace)."""
+    plant = healthy_plant()
+    frames = plant.frames
+
+    def lockstep_frames() -> dict[str, dict[str, float]]:
+        f = frames()
+        f["RIG_CLOCK"] = {**f["RIG_CLOCK"], "lockstep": 1.0}
+        return f
+
+    plant.frames = lockstep_frames  # type: ignore[method-assign]
+    t0, t_fault = plant.t_s, plant.mono_s
+    plant.clock = lambda t: t0 + 0.1 * (t - t0) + 100.0
+    plant.sending = False
+    plant.run(2.0)
+    assert not plant.core.cfg.lockstep.allowed
+    assert plant.first("watchdog") - t_fault <= WATCHDOG_S
+    plant.check_stopped_in_time(t_fault, WATCHDOG_S)

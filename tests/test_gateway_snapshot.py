@@ -48,6 +48,7 @@ def _snapshot(**kw: object) -> CoreSnapshot:
         t_s=12.34, meas_seq=7, inputs=RigInputs.from_signals(SIGNALS), tare_kg=40.0, wob_filt_kg=21.0,
         torque_filt_nm=3.1, on_bottom=True, state=GatewayState.ACTIVE, phase=SafeStopPhase.NONE, reasons=(),
         speed=1.0, link_up=True, hoist_cmd=HoistCommand(HoistMode.WOB, 3, 12.3, wob_kg=20.0), hoist_cmd_age_s=0.04,
+        lockstep=True,
         rpm_target=200.0, rpm_out=199.0, velocity_out_m_s=0.0015, frame_ages_s={"LOADCELL": 0.0},
         autodriller=AutodrillerComponents(20.0, -1.0, 0.0, 0.0, 0.0, 0.0015, 0.0, False),
     )
