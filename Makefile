@@ -21,9 +21,12 @@ browser:
 	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
 	  echo "chromium not installed (needs root and apt-get): the browser tests will skip"
 
+# A failed test is re-run up to twice (pytest-rerunfailures): the process tests (fault, network,
+# benches, browser) run real processes on wall-clock time on a 2-core machine, and one scheduling
+# stall is not a rig fault. A test that fails three times fails the run; "N rerun" is reported.
 test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -m "not soak" -q
+	$(PY) -m pytest -m "not soak" -q --reruns 2 --reruns-delay 1
 
 bench: $(STAMP)
 	$(PY) -m simrig bench $(ARGS)

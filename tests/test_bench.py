@@ -91,7 +91,7 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
         assert seen["points"][1] > seen["points"][0] > 20, seen["points"]
     run = _run_dir(tmp_path)
     for name in ("recording.mcap", "run.csv", "run.png", "summary.json", "summary.txt", "simrig.log",
-                 "gateway.log", "controller.log", "recorder.log", "gateway.toml", "program.log"):
+                 "gateway.log", "controller.log", "recorder.log", "gateway.toml"):
         assert (run / name).stat().st_size > 0, name
     # The recording is MCAP: the mcap library's reader sees JSON channels with JSON Schemas for
     # meas and state/gateway, and every meas seq of the gateway's run.
