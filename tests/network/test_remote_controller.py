@@ -28,6 +28,9 @@ WATCHDOG_S = 0.5
 #: Wall slack over the watchdog on a loaded 2-core machine: one 20 ms cycle, the subscriber's
 #: own delivery and scheduling.
 SLACK_S = 0.3
+#: The safe stop's HALT (safe_stop.halt_s, 0.1 s rig) plus two 20 ms status frames: the drive's
+#: measured velocity may still be decelerating from the drilling rate that long.
+HALT_SETTLE_S = 0.2
 
 #: On the rig host: one JSON line per meas (wall time, rig t, state, hoist velocity) and per
 #: state/controller (wall time, phase).
@@ -115,8 +118,9 @@ def test_a_cut_between_controller_and_gateway_safe_stops_and_resumes_by_re_taggi
     print(f"\ncontroller cut off: SAFE_STOP after {reaction_s:.2f} s wall (watchdog {WATCHDOG_S} s)")
     assert reaction_s <= WATCHDOG_S + SLACK_S
     assert ok, f"the controller did not resume by re-tagging after the heal: {phases_since(t_heal)}\n{log[-3000:]}"
-    # No command sent before the cut moved the rig: from the safe stop until the controller is back
-    # in a tag phase, the hoist never goes down (it only holds or lifts off).
+    # No command sent before the cut moved the rig: from the end of the halt (the first SAFE_STOP
+    # samples still show the drive decelerating from the drilling rate) until the controller is
+    # back in a tag phase, the hoist never goes down (it only holds or lifts off).
     first_tag = next(r[1] for r in rows if r[0] == "c" and r[1] >= t_heal and r[2] == "tag_bottom")
-    down = [r for r in meas if stop[1] <= r[1] < first_tag and r[4] > 1e-4]
+    down = [r for r in meas if stop[1] + HALT_SETTLE_S <= r[1] < first_tag and r[4] > 1e-4]
     assert not down, f"the hoist went down {len(down)} times before the controller re-tagged, e.g. {down[:3]}"
