@@ -54,6 +54,7 @@ from gateway.contract.payloads import (
     pack,
     telemetry,
 )
+from gateway.contract.reports import TareReply
 
 logger = logging.getLogger(__name__)
 
@@ -354,15 +355,11 @@ class ControllerLoop:
             self.program.request_stop()
 
     def _handle_tare_reply(self, ok: bool, payload: bytes) -> None:
-        """A Zenoh ok-reply is a success only if its map says ``ok: true`` (the gateway may refuse)."""
-        try:
-            reply = telemetry(payload)
-        except PayloadError as e:
+        """A Zenoh ok-reply is a success only if its ``TareReply`` says ``ok`` (the gateway may refuse)."""
+        accepted, detail, malformed = tare_outcome(ok, payload)
+        if malformed:
             self.stats.bad_payloads += 1
-            self.program.on_tare_result(False, f"bad tare reply: {e}")
-            return
-        accepted = ok and reply.get("ok") is True
-        self.program.on_tare_result(accepted, str(reply.get("error", "")) if not accepted else str(reply))
+        self.program.on_tare_result(accepted, detail)
 
     def _supervise(self, now: float) -> None:
         self._apply(self.supervisor.tick(now, self.program.phase, self.stop_event.is_set()))
@@ -408,3 +405,19 @@ class ControllerLoop:
         if self._on_status is not None:
             self._on_status(self.program.status)
 
+
+def tare_outcome(ok: bool, payload: bytes) -> tuple[bool, str, bool]:
+    """``(accepted, detail, malformed)`` of one ``tare`` reply (``ok``: a Zenoh ok-reply, else an error reply).
+
+    Only a well-formed :class:`TareReply` with ``ok`` true accepts; a refusal's detail is the
+    gateway's ``error``; an error reply or an unparsable payload is a failure.
+    """
+    if not ok:
+        return False, f"tare query failed: {bytes(payload)[:200]!r}", False
+    try:
+        reply = TareReply.from_payload(payload)
+    except PayloadError as e:
+        return False, f"bad tare reply: {e}", True
+    if reply.ok:
+        return True, f"tare {reply.previous_tare_kg} -> {reply.tare_kg} kg", False
+    return False, reply.error or f"tare refused ({reply.reason})", False

@@ -543,7 +543,7 @@ class Gateway:
 
     def _handle_tare(self, query: zenoh.Query) -> None:
         reply = self.core.tare()
-        query.reply(self.keys.tare, pack(reply), encoding=zenoh.Encoding(ENCODING))
+        query.reply(self.keys.tare, reply.to_payload(), encoding=zenoh.Encoding(ENCODING))
         query.drop()
 
     # --- telemetry ------------------------------------------------------------------------------

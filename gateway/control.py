@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
 
 from gateway.autodriller import Autodriller, LowPass
 from gateway.clockguard import RigClockGuard
@@ -22,6 +21,7 @@ from gateway.commands import CommandGate, CommandKind, RejectReason, Verdict
 from gateway.config import GatewayConfig
 from gateway.contract.codec import DecodedFrame
 from gateway.contract.payloads import EstopCommand, HoistCommand, HoistMode, Measurement, TopdriveCommand
+from gateway.contract.reports import TareReply
 from gateway.contract.states import (
     HOIST_STOP_FAULTS,
     TOPDRIVE_STOP_FAULTS,
@@ -40,7 +40,7 @@ from gateway.safety import (
     TopdriveAction,
 )
 from gateway.snapshot import CoreSnapshot
-from gateway.tare import TareGuard, tare_request
+from gateway.tare import TareGuard, TareInputs
 
 logger = logging.getLogger(__name__)
 
@@ -472,6 +472,36 @@ class ControlCore:
         self.meas_seq += 1
         return meas
 
-    def tare(self) -> dict[str, Any]:
-        """Re-zero the load cell if the bit hangs free and still; reply map for the ``tare`` queryable."""
-        return tare_request(self)
+    def tare(self) -> TareReply:
+        """Re-zero the load cell if the bit hangs free and still (:mod:`gateway.tare`); the reply."""
+        decision = self.tare_guard.decide(self._tare_inputs())
+        reply = decision.reply
+        if decision.new_tare_kg is None:
+            self.health.tare_refused[reply.reason or ""] += 1
+            logger.warning("tare refused (%s)", reply.error)
+            return reply
+        logger.warning("tare %.3f kg -> %.3f kg", self.tare_kg, decision.new_tare_kg)
+        self.tare_kg = decision.new_tare_kg
+        self.wob_filter.reset(decision.wob_filter_kg)
+        self.health.tares += 1
+        return reply
+
+    def _tare_inputs(self) -> TareInputs:
+        """What the tare guard judges: frame freshness, hook load, hoist motion, the command in force."""
+        limit = self.cfg.timeouts.status_timeout_s
+        load_age, hoist_age = self.frame_age_s("LOADCELL"), self.frame_age_s("HOIST_STATUS")
+        filtered_wob = self.wob_filter.value
+        cmd = self.hoist_cmd if self.supervisor.state is GatewayState.ACTIVE else None
+        lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
+                                        (cmd.mode is HoistMode.VELOCITY and (cmd.velocity_m_s or 0.0) > 0.0))
+        return TareInputs(
+            now_s=self.rig_time_s if self.rig_time_s is not None else 0.0,
+            loadcell_fresh=load_age is not None and load_age <= limit and self.rig.hookload_kg is not None,
+            hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
+            overload=self.rig.loadcell_overload,
+            filtered_hookload_kg=None if filtered_wob is None else filtered_wob + self.tare_kg,
+            filtered_wob_kg=filtered_wob or 0.0,
+            hoist_velocity_m_s=self.rig.hoist_vel_m_s,
+            lowering_commanded=lowering,
+            tare_kg=self.tare_kg,
+        )

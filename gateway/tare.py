@@ -23,14 +23,9 @@ import logging
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any
 
 from gateway.config import LoadcellConfig
-from gateway.contract.payloads import HoistMode
-from gateway.contract.states import GatewayState
-
-if TYPE_CHECKING:
-    from gateway.control import ControlCore
+from gateway.contract.reports import TareReply
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +54,16 @@ class TareInputs:
     filtered_wob_kg: float
     hoist_velocity_m_s: float
     lowering_commanded: bool  # the hoist command in force lowers (WOB mode, or velocity > 0)
+    tare_kg: float  # the tare in use
+
+
+@dataclass(frozen=True, slots=True)
+class TareDecision:
+    """What a tare request leads to: the reply, and (accepted) the new tare and filtered WOB."""
+
+    reply: TareReply
+    new_tare_kg: float | None = None  # None: refused, keep the tare
+    wob_filter_kg: float | None = None  # the filtered WOB re-expressed with the new tare
 
 
 class TareGuard:
@@ -130,43 +135,18 @@ class TareGuard:
         lo, hi = self.cfg.tare_kg - self.cfg.max_tare_drift_kg, self.cfg.tare_kg + self.cfg.max_tare_drift_kg
         return min(hi, max(lo, tare_kg))
 
-
-def tare_request(core: ControlCore) -> dict[str, Any]:
-    """Judge a tare request against the core's latest frames and apply it; the ``tare`` reply map.
-
-    ``{ok: true, tare_kg, previous_tare_kg, t}`` or ``{ok: false, error, reason, tare_kg}``; a
-    refusal is counted by reason in ``core.health.tare_refused``.
-    """
-    limit = core.cfg.timeouts.status_timeout_s
-    load_age, hoist_age = core.frame_age_s("LOADCELL"), core.frame_age_s("HOIST_STATUS")
-    rig = core.rig
-    filtered_wob = core.wob_filter.value
-    cmd = core.hoist_cmd if core.supervisor.state is GatewayState.ACTIVE else None
-    lowering = cmd is not None and (cmd.mode is HoistMode.WOB or
-                                    (cmd.mode is HoistMode.VELOCITY and (cmd.velocity_m_s or 0.0) > 0.0))
-    filtered_hookload = None if filtered_wob is None else filtered_wob + core.tare_kg
-    inputs = TareInputs(
-        now_s=core.rig_time_s if core.rig_time_s is not None else 0.0,
-        loadcell_fresh=load_age is not None and load_age <= limit and rig.hookload_kg is not None,
-        hoist_status_fresh=hoist_age is not None and hoist_age <= limit,
-        overload=rig.loadcell_overload,
-        filtered_hookload_kg=filtered_hookload,
-        filtered_wob_kg=filtered_wob or 0.0,
-        hoist_velocity_m_s=rig.hoist_vel_m_s,
-        lowering_commanded=lowering,
-    )
-    refusal, message = core.tare_guard.judge(inputs)
-    if refusal is not None or filtered_hookload is None:
-        reason = str(refusal or TareRefusal.NO_LOADCELL)
-        core.health.tare_refused[reason] += 1
-        logger.warning("tare refused (%s): %s", reason, message)
-        return {"ok": False, "error": f"{reason}: {message}", "reason": reason, "tare_kg": core.tare_kg}
-    old = core.tare_kg
-    # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
-    # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
-    # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
-    core.tare_kg = core.tare_guard.clamp(filtered_hookload)
-    core.wob_filter.reset((filtered_wob or 0.0) - (core.tare_kg - old))
-    core.health.tares += 1
-    logger.warning("tare %.3f kg -> %.3f kg", old, core.tare_kg)
-    return {"ok": True, "tare_kg": core.tare_kg, "previous_tare_kg": old, "t": core.rig_time_s}
+    def decide(self, inp: TareInputs) -> TareDecision:
+        """Judge a request; an accepted tare is the clamped filtered hook load (see the module doc)."""
+        refusal, message = self.judge(inp)
+        if refusal is not None or inp.filtered_hookload_kg is None:
+            reason = str(refusal or TareRefusal.NO_LOADCELL)
+            return TareDecision(TareReply(ok=False, tare_kg=inp.tare_kg, reason=reason, error=f"{reason}: {message}"))
+        # Tare on the filtered hook load, not one raw sample: the load cell's noise (3 kg on the
+        # simulated rig) would otherwise become a WOB offset that outlives the tare (and can keep a
+        # safe stop lifting until max_liftoff_s because the filtered WOB never drops below threshold).
+        new = self.clamp(inp.filtered_hookload_kg)
+        return TareDecision(
+            TareReply(ok=True, tare_kg=new, previous_tare_kg=inp.tare_kg, t=inp.now_s),
+            new_tare_kg=new,
+            wob_filter_kg=inp.filtered_wob_kg - (new - inp.tare_kg),
+        )

@@ -12,7 +12,7 @@ from gateway_rig import RigHarness
 
 from gateway.contract.errors import PayloadError
 from gateway.contract.payloads import HoistMode
-from gateway.contract.reports import ControllerStatus, GatewayConfigReport, GatewayStatus
+from gateway.contract.reports import ControllerStatus, GatewayConfigReport, GatewayStatus, TareReply
 from gateway.contract.typed import from_map, json_schema, to_map
 
 
@@ -114,12 +114,21 @@ def test_the_running_gateway_publishes_typed_state_and_config() -> None:
     rig = RigHarness()
     try:
         rig.step(25)
+        tare_ok = rig.query(rig.keys.tare)
         rig.hoist(HoistMode.WOB, 5.0)
         rig.step(10)
+        tare_refused = rig.query(rig.keys.tare)
         state = rig.latest_state()
         config = rig.query(rig.keys.config_gateway)
     finally:
         rig.close()
+    accepted, refused = from_map(TareReply, tare_ok), from_map(TareReply, tare_refused)
+    assert accepted.ok and accepted.previous_tare_kg is not None and accepted.reason is None, tare_ok
+    assert not refused.ok and refused.reason in ("lowering", "hoist_moving"), tare_refused
+    assert refused.error is not None and refused.error.startswith(f"{refused.reason}: "), tare_refused
+    assert refused.tare_kg == accepted.tare_kg
+    for reply in (tare_ok, tare_refused):
+        _validate(json_schema(TareReply), reply)
     status = from_map(GatewayStatus, state)
     assert status.state == "ACTIVE" and status.watchdog.timeout_s > 0 and status.can.link_up
     _validate(json_schema(GatewayStatus), state)

@@ -14,11 +14,12 @@ from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import Any
 
+import msgpack
 import pytest
 import zenoh
 from gateway_rig import RigHarness
 
-from controller.loop import ControllerLoop
+from controller.loop import ControllerLoop, tare_outcome
 from controller.program import Phase, ProgramStatus
 from controller.program_cli import send_program_command
 from controller.runconfig import ControllerConfig, build_program
@@ -33,6 +34,7 @@ from gateway.contract.payloads import (
     pack,
     telemetry,
 )
+from gateway.contract.reports import TareReply
 
 
 class LoopRig:
@@ -268,3 +270,18 @@ def test_without_start_nothing_moves_until_the_operator_starts_and_stop_pulls_of
         for sub in subs:
             sub.undeclare()
         lr.close()
+
+
+@pytest.mark.parametrize(("ok", "payload", "expected"), [
+    (True, TareReply(ok=True, tare_kg=29.8, previous_tare_kg=30.0, t=1.0).to_payload(), (True, False)),
+    (True, TareReply(ok=False, tare_kg=30.0, reason="on_bottom", error="on_bottom: lift off").to_payload(),
+     (False, False)),
+    (True, msgpack.packb({"ok": "yes", "tare_kg": 1.0}), (False, True)),  # ok must be a bool
+    (True, msgpack.packb({"tare_kg": 1.0}), (False, True)),  # ok missing
+    (True, b"\xc1", (False, True)),  # not msgpack
+    (True, msgpack.packb({"ok": True, "tare_kg": float("nan")}), (False, True)),
+    (False, b"gateway error", (False, False)),  # a Zenoh error reply never accepts
+])
+def test_only_a_well_formed_accepted_tare_reply_counts(ok: bool, payload: bytes, expected: tuple[bool, bool]) -> None:
+    accepted, detail, malformed = tare_outcome(ok, payload)
+    assert (accepted, malformed) == expected and detail

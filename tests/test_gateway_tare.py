@@ -33,11 +33,11 @@ def test_tare_attack_lowering_in_small_steps_never_hides_wob() -> None:
         settle(plant, 78)  # stand still 1.56 s: longer than the tare's settle time
         max_true_wob_kg = max(max_true_wob_kg, plant.true_wob_kg)
         reply = plant.core.tare()
-        if reply["ok"]:
+        if reply.ok:
             accepted += 1
         else:
             refused += 1
-            assert reply["error"].startswith(reply["reason"])
+            assert reply.error.startswith(reply.reason)
         drift_kg = abs(plant.core.tare_kg - LC.tare_kg)
         assert drift_kg <= LC.max_tare_drift_kg + 1e-9, f"tare drifted {drift_kg:.2f} kg"
     assert max_true_wob_kg <= LIM.max_wob_kg + LC.max_tare_drift_kg, f"true WOB reached {max_true_wob_kg:.1f} kg"
@@ -54,16 +54,16 @@ def test_tare_refused_while_lowering_or_moving_and_accepted_when_still() -> None
     plant.velocity(0.001)
     plant.step(3)
     reply = plant.core.tare()
-    assert not reply["ok"] and reply["reason"] in ("hoist_moving", "lowering")
+    assert not reply.ok and reply.reason in ("hoist_moving", "lowering")
     plant.velocity(0.001)
     plant.step(1)
     settle(plant, 10)  # stopped, but the bit was lowered less than the settle time ago
     reply = plant.core.tare()
-    assert not reply["ok"] and reply["reason"] == "lowering", reply
+    assert not reply.ok and reply.reason == "lowering", reply
     settle(plant, 80)
     reply = plant.core.tare()
-    assert reply["ok"], reply
-    assert abs(reply["tare_kg"] - LC.tare_kg) < 1.0
+    assert reply.ok, reply
+    assert abs(reply.tare_kg - LC.tare_kg) < 1.0
 
 
 def test_tare_refused_outside_the_band_of_the_frame_weight() -> None:
@@ -71,8 +71,8 @@ def test_tare_refused_outside_the_band_of_the_frame_weight() -> None:
     plant.core.tare_kg = LC.tare_kg + 4.0  # even if the current tare hides it (on_bottom false)
     settle(plant, 120)
     reply = plant.core.tare()
-    assert not reply["ok"] and reply["reason"] == "hookload_band"
-    assert "max_tare_drift_kg" in reply["error"]
+    assert not reply.ok and reply.reason == "hookload_band"
+    assert "max_tare_drift_kg" in reply.error
 
 
 def test_tare_refused_without_fresh_frames() -> None:
@@ -81,4 +81,4 @@ def test_tare_refused_without_fresh_frames() -> None:
     plant.silent.add("HOIST_STATUS")
     plant.step(10)
     reply = plant.core.tare()
-    assert not reply["ok"] and reply["reason"] == "no_hoist_status"
+    assert not reply.ok and reply.reason == "no_hoist_status"

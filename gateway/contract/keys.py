@@ -67,7 +67,7 @@ KEY_SPECS: tuple[KeySpec, ...] = (
             "while the controller runs"),
     KeySpec("config/gateway", "queryable", "gateway", "everyone", "`GatewayConfigReport`", "on query"),
     KeySpec("tare", "queryable", "gateway", "controller",
-            "reply {ok, tare_kg, previous_tare_kg, t} or {ok: false, error, reason, tare_kg}",
+            "`TareReply`: {ok: true, tare_kg, previous_tare_kg, t} or {ok: false, reason, error, tare_kg}, others nil",
             "on query; off bottom, hoist still only"),
     KeySpec("lockstep/controller", "put", "controller", "gateway",
             "`StepReply` {t, seq, cmd_seq}: done answering the meas of rig time t",

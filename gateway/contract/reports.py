@@ -1,4 +1,4 @@
-"""Typed status payloads: ``state/gateway``, ``state/controller`` and ``config/gateway``.
+"""Typed status payloads: ``state/gateway``, ``state/controller``, ``config/gateway`` and the ``tare`` reply.
 
 Each class is the wire map field for field (``docs/gateway.md`` and ``docs/bench.md`` document
 them); :meth:`to_payload` packs it, :meth:`from_payload` parses an untrusted one strictly
@@ -132,4 +132,23 @@ class GatewayConfigReport(_Payload):
     dbc_sha256: str
     dbc_file: str
     bus: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class TareReply(_Payload):
+    """The ``tare`` queryable's reply.
+
+    Accepted: ``ok`` true, the new ``tare_kg``, the ``previous_tare_kg`` and the rig time ``t`` it
+    was taken at. Refused: ``ok`` false, ``reason`` (a ``TareRefusal`` name, counted in
+    ``state/gateway`` ``counters.tare_refused``), ``error`` (``"<reason>: <why>"``) and the
+    unchanged ``tare_kg``. Fields that do not apply are nil.
+    """
+
+    ok: bool
+    tare_kg: float
+    previous_tare_kg: float | None = None
+    t: float | None = None
+    reason: str | None = None
+    error: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
