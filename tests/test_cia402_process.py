@@ -17,13 +17,12 @@ from pathlib import Path
 import canopen
 import numpy as np
 import pytest
-from test_gateway_process import Client, gateway_args, spawn, stop, wait_port
 
 from gateway.contract.p402 import State402, decode_statusword
-from gateway.contract.payloads import HoistMode
 from gateway.drives.config import Cia402Config
 from simrig.cia402_rig import eds_path
-from tests.support.ports import free_port
+from tests.support.ports import free_port, wait_port
+from tests.support.rig_client import RigClient, gateway_args, spawn_python
 
 pytestmark = pytest.mark.slow
 
@@ -32,36 +31,20 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
     can_port, z_port = free_port(), free_port()
     can_url = f"ws://127.0.0.1:{can_port}/"
     endpoint = f"tcp/127.0.0.1:{z_port}"
-    sim = spawn(["-m", "simrig", "run", "--drives", "cia402", "--serve-can", f"127.0.0.1:{can_port}",
+    sim = spawn_python(["-m", "simrig", "run", "--drives", "cia402", "--serve-can", f"127.0.0.1:{can_port}",
                  "--speed", "1", "--seed", "7"], tmp_path / "simrig.log")
     gw = client = network = None
     try:
         wait_port(can_port)
-        gw = spawn(gateway_args(can_url, endpoint, "--drives", "cia402"), tmp_path / "gateway.log")
+        gw = spawn_python(gateway_args(can_url, endpoint, "--drives", "cia402"), tmp_path / "gateway.log")
         wait_port(z_port)
-        client = Client(endpoint)
+        client = RigClient(endpoint)
         client.run_until(lambda: len(client.meas) > 25 and client.meas[-1].state == "IDLE", rig_s=1e9)
         network = canopen.Network()
         network.connect(interface="remote", channel=can_url)
         master = {n: network.add_node(n, str(eds_path(name))) for n, name in ((2, "hoist"), (3, "topdrive"))}
 
-        def lower() -> None:
-            client.hoist(HoistMode.VELOCITY, 0.004)
-            client.topdrive(200.0)
-
-        client.run_until(lambda: client.meas[-1].wob_filt_kg > 3.0, rig_s=60.0, every=lower)
-
-        def hold() -> None:
-            client.hoist(HoistMode.WOB, 20.0)
-            client.topdrive(200.0)
-
-        t0 = client.t
-
-        def active_for_s() -> float:
-            last_other = next((m.t for m in reversed(client.meas) if m.state != "ACTIVE"), t0)
-            return client.t - max(last_other, t0)
-
-        client.run_until(lambda: active_for_s() >= 16.0, rig_s=120.0, every=hold, period_rig_s=0.05)
+        hold = client.drill_and_hold(20.0, 200.0, active_s=16.0, tag_rig_s=60.0)
         reads: list[dict[str, int]] = []
         t_reads = client.t
         while len(reads) < 5:  # the second master reads by SDO while the gateway drills
@@ -97,7 +80,7 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
         # A restarted gateway boots the drives again (NMT reset communication, SDO configuration) and
         # enables them; nothing moves until a fresh command.
         gw.stop()
-        gw = spawn(gateway_args(can_url, endpoint, "--drives", "cia402"), tmp_path / "gateway2.log")
+        gw = spawn_python(gateway_args(can_url, endpoint, "--drives", "cia402"), tmp_path / "gateway2.log")
 
         def drives_enabled() -> bool:
             st = client.last_state() if client.states else {}
@@ -116,6 +99,6 @@ def test_cia402_drives_hold_20_kg_read_by_a_second_master_and_stop_when_the_gate
         if client is not None:
             client.close()
         if gw is not None:
-            stop(gw)
-        stop(sim)
+            gw.stop(timeout_s=10.0)
+        sim.stop(timeout_s=10.0)
     assert "EMCY 0x8130" in sim.log()  # the drives reported the heartbeat loss

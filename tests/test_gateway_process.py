@@ -10,134 +10,42 @@ recovery. Everything binds 127.0.0.1, every wait is bounded.
 from __future__ import annotations
 
 import contextlib
-import sys
-import threading
 import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import can
 import numpy as np
 import pytest
-import zenoh
 
-from gateway.contract.cli_options import make_config
-from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import (
-    ENCODING,
     EstopCommand,
-    HoistCommand,
     HoistMode,
-    Measurement,
     ResetCommand,
-    TopdriveCommand,
     pack,
-    telemetry,
 )
 from simrig.node import SimRigNode
 from simrig.plant import LabRig
-from tests.support.ports import free_port
+from tests.support.ports import free_port, wait_port
 from tests.support.procs import Proc
+from tests.support.rig_client import RigClient as Client
+from tests.support.rig_client import gateway_args, spawn_python
 
 pytestmark = pytest.mark.slow
-PY = sys.executable
 
 
 def spawn(args: list[str], log: Path) -> Proc:
-    """``python ARGS`` with its output in ``log``'s folder (named after it), via the shared harness."""
-    return Proc.spawn(log.stem, [PY, *args], log.parent)
+    return spawn_python(args, log)
 
 
 def stop(proc: Proc) -> None:
     proc.stop(timeout_s=10.0)
 
 
-def wait_port(port: int, timeout_s: float = 20.0) -> None:
-    import socket
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
-
-
-class Client:
-    """A contract-only rig client: subscribes meas/state, publishes commands stamped with rig time."""
-
-    def __init__(self, endpoint: str, rig_id: str = "sim0") -> None:
-        self.keys = RigKeys(rig_id)
-        self.session = zenoh.open(make_config(connect=[endpoint]))
-        self.meas: list[Measurement] = []
-        self.states: list[dict[str, Any]] = []
-        self.lock = threading.Lock()
-        self.subs = [self.session.declare_subscriber(self.keys.meas, self._on_meas),
-                     self.session.declare_subscriber(self.keys.state_gateway, self._on_state)]
-        self.seq = 0
-
-    def _on_meas(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.meas.append(Measurement.from_payload(sample.payload.to_bytes()))
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.states.append(telemetry(sample.payload.to_bytes()))
-
-    @property
-    def t(self) -> float:
-        return self.meas[-1].t if self.meas else 0.0
-
-    def put(self, key: str, payload: bytes) -> None:
-        self.session.put(key, payload, encoding=ENCODING, congestion_control=zenoh.CongestionControl.BLOCK)
-
-    def hoist(self, mode: HoistMode, value: float | None = None) -> None:
-        self.seq += 1
-        cmd = HoistCommand(mode, self.seq, self.t, wob_kg=value if mode is HoistMode.WOB else None,
-                           velocity_m_s=value if mode is HoistMode.VELOCITY else None)
-        self.put(self.keys.cmd_hoist, cmd.to_payload())
-
-    def topdrive(self, rpm: float) -> None:
-        self.seq += 1
-        self.put(self.keys.cmd_topdrive, TopdriveCommand(rpm, self.seq, self.t).to_payload())
-
-    def run_until(self, condition: Callable[[], bool], rig_s: float, every: Callable[[], None] | None = None,
-                  period_rig_s: float = 0.1) -> None:
-        """Call ``every`` each ``period_rig_s`` of rig time until ``condition`` (bounded by rig and wall time)."""
-        t_end = self.t + rig_s
-        wall_end = time.monotonic() + 60.0
-        next_t = self.t
-        while time.monotonic() < wall_end:
-            if condition():
-                return
-            if self.meas and self.t >= t_end:
-                break
-            if every is not None and self.meas and self.t >= next_t:
-                every()
-                next_t = self.t + period_rig_s
-            time.sleep(0.001)
-        raise AssertionError(f"condition not met within {rig_s} s rig time (now t={self.t})")
-
-    def last_state(self) -> dict[str, Any]:
-        with self.lock:
-            return self.states[-1]
-
-    def close(self) -> None:
-        for sub in self.subs:
-            sub.undeclare()
-        self.session.close()
-
-
 @pytest.fixture
 def workdir(tmp_path: Path) -> Path:
     return tmp_path
-
-
-def gateway_args(can_url: str, endpoint: str, *extra: str) -> list[str]:
-    return ["-m", "gateway", "run", "-i", "remote", "-c", can_url, "-l", endpoint, *extra]
 
 
 def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) -> None:
@@ -156,25 +64,7 @@ def test_done_when_client_against_simrig_and_gateway_processes(workdir: Path) ->
         client = Client(endpoint)
         client.run_until(lambda: len(client.meas) > 25, rig_s=1e9)
 
-        # tag bottom, then hold 20 kg at 200 rpm
-        def lower() -> None:
-            client.hoist(HoistMode.VELOCITY, 0.004)
-            client.topdrive(200.0)
-
-        client.run_until(lambda: client.meas[-1].wob_filt_kg > 3.0, rig_s=30.0, every=lower)
-
-        def hold() -> None:
-            client.hoist(HoistMode.WOB, 20.0)
-            client.topdrive(200.0)
-
-        t0 = client.t
-
-        def active_for_s() -> float:
-            """Rig seconds since the last sample that was not ACTIVE (a starved client trips the watchdog)."""
-            last_other = next((m.t for m in reversed(client.meas) if m.state != "ACTIVE"), t0)
-            return client.t - max(last_other, t0)
-
-        client.run_until(lambda: active_for_s() >= 16.0, rig_s=120.0, every=hold, period_rig_s=0.05)
+        hold = client.drill_and_hold(20.0, 200.0, active_s=16.0)  # tag bottom, then 16 s uninterrupted
         window = [m for m in client.meas if m.t > client.t - 8.0]  # the last 8 s of 16 s uninterrupted
         wob_filt = np.array([m.wob_filt_kg for m in window])
         assert abs(wob_filt - 20.0).max() < 2.0
