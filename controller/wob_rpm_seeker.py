@@ -11,8 +11,9 @@ Loop per call of :meth:`WobRpmSeeker.step` (``dt`` seconds after the previous on
 5. ``WOB_0 -= adapt_wob + lambda``, ``RPM_0 -= adapt_rpm``; setpoints ``base + A*sq`` (Eq. 7-8),
    WOB and RPM square waves in phase, ``P_wob = 2*P_rpm`` (Appendix A).
 
-Mapping to the reference procedure (models.md Section 1), for ``WobRpmSeeker.article3(wob0, rpm0,
-reference=True)`` driven with ``dt = 1``: at loop index ``i`` the plant applies the setpoint
+Mapping to the reference procedure (models.md Section 1), for the seeker
+``controller.reproduce.reference_seeker.reference_article3_seeker(wob0, rpm0)`` driven with
+``dt = 1``: at loop index ``i`` the plant applies the setpoint
 produced at ``i - 1`` (the initial values for ``i <= 61``), computes ``ROP, T``, and the harness
 calls ``observe(Sample(WOB, RPM, T, ROP), 1.0)`` for ``i = 1..60`` and
 ``setpoint = step(Sample(...), 1.0)`` for ``i >= 61``; ``setpoint.wob`` / ``.rpm`` are the
@@ -20,10 +21,11 @@ reference's ``WOB_SP`` / ``RPM_SP`` at ``i``, applied by the actuators at ``i + 
 step count ``n = i - 60`` gives ``sq(i, 60, P) = +1`` iff ``n mod P < P/2``, and adaptation runs
 for ``n > 120``, i.e. ``i > 180``.
 
-The reference variant differs from the product default (thesis text) in: the reactive integral
-``Psi`` is never reset, the reactive branch also freezes RPM adaptation, the predictive gate blocks
-in both directions with ``>``, windows start filled with zeros, and ``J`` uses the reference
-arithmetic for Eq. (13).
+The seeker has no variant switches: where the reference implementation differs from the thesis
+text it is either a tuning field (``reactive_reset``, ``freeze_rpm_on_reactive``,
+``gate_both_directions``, ``limits``) or a building block passed in as
+:class:`controller.seeker_parts.SeekerParts` (zero-filled window, ``>`` in the gate and the
+reactive PI, the reference arithmetic of Eq. 13); the reproduction assembles them.
 """
 
 from __future__ import annotations
@@ -33,12 +35,12 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
+from controller.constraints import AprioriLimits, ReactiveReset
 from controller.estimators import MovingAverage
 from controller.excitation import SquareWave
 from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
 from controller.lsq import SlidingMoments
-from controller.objectives import bit_area_mm2, mse_mpa, reference_rop_limit_mse, rop_limit_mse, rop_over_mse
+from controller.objectives import bit_area_mm2, mse_mpa, rop_over_mse
 from controller.penalties import TorqueOscillation, excess_factor
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
@@ -49,6 +51,7 @@ from controller.seeker_checks import (
     require_window_periods,
     window_samples,
 )
+from controller.seeker_parts import PRODUCT_PARTS, SeekerParts
 from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -88,7 +91,6 @@ class WobRpmSeekerConfig:
     reactive_avg_s: float = 0.0
     freeze_rpm_on_reactive: bool = False
     limits: AprioriLimits = field(default_factory=AprioriLimits)
-    reference: bool = False
     #: Formation-change guard (controller.formation_guard); None = off (the articles' behaviour).
     formation_guard: GuardConfig | None = None
     #: Least-squares window in WOB periods (n >= 1).
@@ -127,8 +129,10 @@ class WobRpmSeekerConfig:
 class WobRpmSeeker:
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
 
-    def __init__(self, config: WobRpmSeekerConfig) -> None:
+    def __init__(self, config: WobRpmSeekerConfig, parts: SeekerParts = PRODUCT_PARTS) -> None:
         self.config = config
+        #: The building blocks (window, gate, reactive PI, Eq. 13); the product's unless a reproduction injects others.
+        self.parts = parts
         #: Whether the objective is maximised (ROP/MSE) or minimised (MSE).
         self.MAXIMISE = config.objective == "rop_over_mse"
         self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
@@ -138,31 +142,27 @@ class WobRpmSeeker:
             self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s, config.square_wave)
         except ValueError as e:
             raise ConfigError(str(e)) from e
-        self._gate = PredictiveGate(
-            config.torque_limit_nm,
-            config.amplitude_wob_kg,
-            config.safety_factor,
-            only_increases=not (config.reference or config.gate_both_directions),
-            strict=config.reference,
+        self._gate = parts.gate(
+            config.torque_limit_nm, config.amplitude_wob_kg, config.safety_factor, not config.gate_both_directions
         )
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
     @classmethod
     def article3(
-        cls, wob0: float = 8000.0, rpm0: float = 60.0, *, reference: bool = False, **overrides: Any
+        cls, wob0: float = 8000.0, rpm0: float = 60.0, *, parts: SeekerParts = PRODUCT_PARTS, **overrides: Any
     ) -> WobRpmSeeker:
-        """Article 3 Table 3 tuning (12 1/4 in bit, dt = 1 s). ``reference=True`` reproduces models.md Section 1.
+        """Article 3 Table 3 tuning (12 1/4 in bit, dt = 1 s), the thesis-text variant.
 
         Keyword overrides are :class:`WobRpmSeekerConfig` fields, e.g. ``torque_limit_nm=10000``,
-        ``rop_limit_m_h=20``, ``limits=AprioriLimits(wob_max_kg=20000)``.
+        ``rop_limit_m_h=20``, ``limits=AprioriLimits(wob_max_kg=20000)``; ``parts`` swaps building
+        blocks (the models.md Section 1 reproduction:
+        ``controller.reproduce.reference_seeker.reference_article3_seeker``).
         """
         # Article 3 Eq. 16: the predictive gate stops WOB adaptation in both directions.
         base = WobRpmSeekerConfig(wob0_kg=wob0, rpm0=rpm0, gate_both_directions=True)
-        if reference:
-            base = replace(base, reference=True, reactive_reset=ReactiveReset.NEVER, freeze_rpm_on_reactive=True)
         try:
-            return cls(replace(base, **overrides))
+            return cls(replace(base, **overrides), parts)
         except TypeError as e:
             raise ConfigError(f"unknown WobRpmSeeker option: {e}") from e
 
@@ -172,10 +172,8 @@ class WobRpmSeeker:
         c = self.config
         self.wob0 = float(c.wob0_kg if wob0 is None else wob0)
         self.rpm0 = float(c.rpm0 if rpm0 is None else rpm0)
-        self._window = SlidingMoments(4, c.window_samples, prefill_zeros=c.reference)
-        self._reactive = ReactivePI(
-            c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset, reference_arithmetic=c.reference
-        )
+        self._window = self.parts.window(4, c.window_samples)
+        self._reactive = self.parts.reactive(c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset)
         self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
         self._vibration = TorqueOscillation(int(round(c.vibration_window_s / c.dt_s)))
         self._steps = 0
@@ -203,14 +201,12 @@ class WobRpmSeeker:
         mse = mse_mpa(sample.wob, sample.rpm, sample.torque, sample.rop, self._area_mm2)
         if not math.isfinite(mse):
             return mse
-        if c.reference:
-            return reference_rop_limit_mse(mse, sample.rop, c.rop_limit_m_h)
+        limited = self.parts.rop_limit(mse, sample.rop, c.rop_limit_m_h, c.rho)
         penalty = excess_factor(sample.torque, c.torque_margin_nm, c.torque_margin_rho) * excess_factor(
             self._vibration.std_nm, c.vibration_limit_nm, c.vibration_rho)
         if c.objective == "rop_over_mse":
-            j = rop_over_mse(sample.rop, rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho))
-            return j / penalty
-        return rop_limit_mse(mse, sample.rop, c.rop_limit_m_h, c.rho) * penalty
+            return rop_over_mse(sample.rop, limited) / penalty
+        return limited * penalty
 
     def observe(self, sample: Sample, dt: float) -> None:
         """Record a sample into the windows without exciting or adapting (ramp-up, reference i = 1..60)."""
@@ -254,12 +250,8 @@ class WobRpmSeeker:
                 # Descent on the minimised quantity: J itself, or -J for a maximised objective.
                 sg = -1.0 if self.MAXIMISE else 1.0
                 g_wob, g_rpm = sg * self._g_wob, sg * self._g_rpm
-                if c.reference:
-                    adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s
-                    adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s
-                else:
-                    adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
-                    adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
+                adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
+                adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
             if fit_t is not None:
                 self._g_t = fit_t[0]
         # Adaptation is subtracted (descent on J): adapt_wob < 0 means the WOB base increases.
@@ -278,16 +270,14 @@ class WobRpmSeeker:
         adapt_wob, adapt_rpm = limited_wob, limited_rpm
         self.wob0 -= adapt_wob + lam
         self.rpm0 -= adapt_rpm
-        if not c.reference:
-            self.wob0 = c.limits.clamp_wob(self.wob0)
-            self.rpm0 = c.limits.clamp_rpm(self.rpm0)
+        self.wob0 = c.limits.clamp_wob(self.wob0)
+        self.rpm0 = c.limits.clamp_rpm(self.rpm0)
         d_wob = self._sq_wob(self._tau_s)
         d_rpm = self._sq_rpm(self._tau_s)
         wob_sp = self.wob0 + d_wob
         rpm_sp = self.rpm0 + d_rpm
-        if not c.reference:
-            wob_sp = c.limits.clamp_wob(wob_sp)
-            rpm_sp = c.limits.clamp_rpm(rpm_sp)
+        wob_sp = c.limits.clamp_wob(wob_sp)
+        rpm_sp = c.limits.clamp_rpm(rpm_sp)
         self._state = SeekerState(
             steps=self._steps,
             objective=j,

@@ -1,4 +1,7 @@
-"""WobRpmSeeker(reference=True) reproduces the models.md Section 1 procedure (tests/reference_article3.py) to ~1e-9."""
+"""The reference procedure's seeker (controller.reproduce.reference_seeker) reproduces models.md Section 1 to ~1e-9.
+
+It is the product's WobRpmSeeker with the reference's parts; the oracle is tests/reference_article3.py.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.es import Sample, WobRpmSeeker
+from controller.es import Sample
+from controller.reproduce.reference_seeker import reference_article3_seeker
 
 sys.path.insert(0, str(Path(__file__).parent))
 import reference_article3 as ref  # noqa: E402
@@ -21,7 +25,7 @@ def drive(wob_sp0: float, rpm_sp0: float, n: int, **kw: float) -> dict[str, np.n
         overrides["rop_limit_m_h"] = kw["rop_lim"]
     if "t_lim" in kw:
         overrides["torque_limit_nm"] = kw["t_lim"]
-    seeker = WobRpmSeeker.article3(wob0=wob_sp0, rpm0=rpm_sp0, reference=True, **overrides)
+    seeker = reference_article3_seeker(wob_sp0, rpm_sp0, **overrides)
     wob = rpm = 0.0
     wob_sp, rpm_sp = wob_sp0, rpm_sp0
     out: dict[str, list[float]] = {k: [] for k in ("wob", "wob_sp", "rpm_sp", "wob0", "rpm0", "g_wob", "g_rpm")}

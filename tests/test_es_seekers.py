@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from controller.es import AprioriLimits, ReactiveReset, Sample, WobRpmSeeker, WobSeeker
+from controller.reproduce.reference_seeker import reference_article3_seeker
 from gateway.contract.errors import ConfigError, PayloadError
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -251,7 +252,7 @@ def test_wob_rpm_leaves_the_dysfunction_region_sim2() -> None:
 
 def test_product_reactive_integral_resets_after_recovery_reference_does_not() -> None:
     product = WobRpmSeeker.article3(wob0=8000.0, rpm0=100.0, torque_limit_nm=10000.0)
-    reference = WobRpmSeeker.article3(wob0=8000.0, rpm0=100.0, reference=True, torque_limit_nm=10000.0)
+    reference = reference_article3_seeker(8000.0, 100.0, torque_limit_nm=10000.0)
     torques = run_extended(product, 3500, torque_step_nm=1000.0)
     run_extended(reference, 3500, torque_step_nm=1000.0)
     assert product.config.reactive_reset is ReactiveReset.AFTER_RECOVERY

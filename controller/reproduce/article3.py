@@ -1,4 +1,7 @@
-"""Article 3 Simulations 1-5: the extended model driven by ``WobRpmSeeker.article3(reference=True)``.
+"""Article 3 Simulations 1-5: the extended model driven by the reference procedure's seeker.
+
+The seeker is :func:`controller.reproduce.reference_seeker.reference_article3_seeker` (or, for
+the thesis-text variant, the product's ``WobRpmSeeker.article3``).
 
 Follows the reference procedure of ``models.md`` §1 exactly (loop index ``i = 1..N``, recorded
 time ``i - 1``): the plant (:class:`simrig.extended.ExtendedRig`) applies the setpoints produced
@@ -21,6 +24,7 @@ import numpy as np
 
 from controller.es import Sample, WobRpmSeeker
 from controller.formation_guard import GuardConfig
+from controller.reproduce.reference_seeker import reference_article3_seeker
 from controller.reproduce.trace import Figure, Trace, Track, format_figures, mean_between, plot_tracks, value_at
 from gateway.contract.errors import ConfigError
 from simrig.extended import (
@@ -101,7 +105,9 @@ def make_seeker(sc: Scenario, reference: bool = True, guard: bool = False) -> Wo
         overrides["rop_limit_m_h"] = Scenario.ROP_LIMIT_OFF_M_H
     if sc.torque_limit_nm is not None:
         overrides["torque_limit_nm"] = sc.torque_limit_nm
-    return WobRpmSeeker.article3(sc.wob0_kg, sc.rpm0, reference=reference, **overrides)
+    if reference:
+        return reference_article3_seeker(sc.wob0_kg, sc.rpm0, **overrides)
+    return WobRpmSeeker.article3(sc.wob0_kg, sc.rpm0, **overrides)
 
 
 def run(sim: int, duration_s: int | None = None, reference: bool = True, guard: bool = False) -> Article3Run:
