@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import pytest
 
+from controller.constraints import PredictiveGate
 from controller.es import Sample, WobRpmSeeker, WobRpmSeekerConfig
 from controller.reproduce.reference_seeker import REFERENCE_PARTS, reference_article3_seeker
 from controller.seeker_parts import PRODUCT_PARTS
@@ -59,3 +60,17 @@ def test_injected_rop_limit_rule_is_the_objective() -> None:
 def test_reference_seeker_refuses_a_rho_its_arithmetic_cannot_apply() -> None:
     with pytest.raises(ConfigError, match="rho"):
         reference_article3_seeker(rho=0.2)
+
+
+def test_injected_gate_is_built_from_the_tuning_and_reference_gate_is_strict() -> None:
+    built: list[tuple[float, float, float, bool]] = []
+
+    def gate(limit_nm: float, amplitude_kg: float, sf: float, only_increases: bool) -> PredictiveGate:
+        built.append((limit_nm, amplitude_kg, sf, only_increases))
+        return PRODUCT_PARTS.gate(limit_nm, amplitude_kg, sf, only_increases)
+
+    WobRpmSeeker.article3(torque_limit_nm=10000.0, parts=replace(PRODUCT_PARTS, gate=gate))
+    assert built == [(10000.0, 200.0, 2.0, False)]  # Eq. 16: both directions
+    # Projected torque exactly at the limit: 9000 + 200*2.5*2 = 10000 N*m.
+    assert PRODUCT_PARTS.gate(*built[0]).blocks(9000.0, 2.5)
+    assert not REFERENCE_PARTS.gate(*built[0]).blocks(9000.0, 2.5)
