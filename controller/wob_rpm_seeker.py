@@ -36,23 +36,14 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from controller.constraints import AprioriLimits, ReactiveReset
-from controller.estimators import MovingAverage
-from controller.excitation import SquareWave
-from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
-from controller.lsq import SlidingMoments
-from controller.objectives import bit_area_mm2, mse_mpa, rop_over_mse
+from controller.formation_guard import GuardConfig
+from controller.objectives import mse_mpa, rop_over_mse
 from controller.penalties import TorqueOscillation, excess_factor
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.saturation import sat
-from controller.seeker_checks import (
-    DtMonitor,
-    require_choice,
-    require_positive,
-    require_window_periods,
-    window_samples,
-)
+from controller.seeker_base import SeekerBase
+from controller.seeker_checks import require_choice, require_positive, require_window_periods, window_samples
 from controller.seeker_parts import PRODUCT_PARTS, SeekerParts
-from gateway.contract.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
@@ -126,25 +117,20 @@ class WobRpmSeekerConfig:
         return int(self.window_periods) * window_samples("WOB period", self.period_wob_s, self.dt_s)
 
 
-class WobRpmSeeker:
+class WobRpmSeeker(SeekerBase):
     """Constrained multivariable ES (Article 3): ``step(sample, dt) -> Setpoint``; see the module docstring."""
 
+    X_COLUMNS = (_WOB, _RPM)
+    T_COLUMN = _T
+    J_COLUMN = _J
+
     def __init__(self, config: WobRpmSeekerConfig, parts: SeekerParts = PRODUCT_PARTS) -> None:
-        self.config = config
-        #: The building blocks (window, gate, reactive PI, Eq. 13); the product's unless a reproduction injects others.
-        self.parts = parts
+        super().__init__(config, parts, config.amplitude_wob_kg)
+        self.config: WobRpmSeekerConfig = config
         #: Whether the objective is maximised (ROP/MSE) or minimised (MSE).
         self.MAXIMISE = config.objective == "rop_over_mse"
-        self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
-        self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
-        try:
-            self._sq_wob = SquareWave(config.amplitude_wob_kg, config.period_wob_s, config.square_wave)
-            self._sq_rpm = SquareWave(config.amplitude_rpm, config.period_rpm_s, config.square_wave)
-        except ValueError as e:
-            raise ConfigError(str(e)) from e
-        self._gate = parts.gate(
-            config.torque_limit_nm, config.amplitude_wob_kg, config.safety_factor, not config.gate_both_directions
-        )
+        self._sq_wob = self._square_wave(config.amplitude_wob_kg, config.period_wob_s)
+        self._sq_rpm = self._square_wave(config.amplitude_rpm, config.period_rpm_s)
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
@@ -161,10 +147,7 @@ class WobRpmSeeker:
         """
         # Article 3 Eq. 16: the predictive gate stops WOB adaptation in both directions.
         base = WobRpmSeekerConfig(wob0_kg=wob0, rpm0=rpm0, gate_both_directions=True)
-        try:
-            return cls(replace(base, **overrides), parts)
-        except TypeError as e:
-            raise ConfigError(f"unknown WobRpmSeeker option: {e}") from e
+        return cls._preset(base, overrides, parts)
 
     # --- public API ----------------------------------------------------------------------------
     def reset(self, wob0: float | None = None, rpm0: float | None = None) -> None:
@@ -172,28 +155,8 @@ class WobRpmSeeker:
         c = self.config
         self.wob0 = float(c.wob0_kg if wob0 is None else wob0)
         self.rpm0 = float(c.rpm0 if rpm0 is None else rpm0)
-        self._window = self.parts.window(4, c.window_samples)
-        self._reactive = self.parts.reactive(c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset)
-        self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
         self._vibration = TorqueOscillation(int(round(c.vibration_window_s / c.dt_s)))
-        self._steps = 0
-        self._tau_s = 0.0
-        self._g_wob = self._g_rpm = self._g_t = 0.0
-        self._state = SeekerState()
-        self._rejected = 0
-        self._guard = None if c.formation_guard is None else FormationGuard(c.formation_guard, c.window_samples)
-        self._fitted = False  # a least-squares fit of the current window exists (the guard's reference)
-        self._refill = 0  # samples still needed after the guard dropped the window
-        self.formation_changes = 0
-
-    @property
-    def state(self) -> SeekerState:
-        """Telemetry after the last call."""
-        return self._state
-
-    @property
-    def window_samples(self) -> int:
-        return self._window.window
+        self._reset_learning()
 
     def objective(self, sample: Sample) -> float:
         """``J`` of this sample: MSE (Eq. 6) with the ROP-limit modification (Eq. 13); ``inf`` if ROP <= 0."""
@@ -223,66 +186,42 @@ class WobRpmSeeker:
     def step(self, sample: Sample, dt: float) -> Setpoint:
         """Record ``sample`` (measured ``dt`` s after the previous call), adapt, and return the next setpoint."""
         c = self.config
-        self._check_dt(dt)
-        self._steps += 1
-        self._tau_s += dt
+        self._begin_step(dt)
         self._vibration.push(sample.torque)
         j = self.objective(sample)
-        valid = math.isfinite(j)
-        row = (sample.wob, sample.rpm, sample.torque, j)
-        if valid:
-            self._check_formation(row)
-            self._window.push(row)
-            self._refill = max(0, self._refill - 1)
-        else:
+        valid = self._record((sample.wob, sample.rpm, sample.torque, j))
+        if not valid:
             self._reject(sample, "step")
         t_avg = self._window.mean(_T)
         adapt_wob = adapt_rpm = 0.0
-        adapting = False
-        suspect = self._guard is not None and self._guard.suspect
-        if valid and self._steps > self._window.window and self._refill == 0 and not suspect:
-            fit_j = self._window.slopes(_J, (_WOB, _RPM))
-            fit_t = self._window.slopes(_T, (_WOB,))
-            if fit_j is not None:
-                self._g_wob, self._g_rpm = fit_j
-                self._fitted = True
-                adapting = True
-                # Descent on the minimised quantity: J itself, or -J for a maximised objective.
-                sg = -1.0 if self.MAXIMISE else 1.0
-                g_wob, g_rpm = sg * self._g_wob, sg * self._g_rpm
-                adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
-                adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
-            if fit_t is not None:
-                self._g_t = fit_t[0]
+        adapting = valid and self._fit()
+        if adapting:
+            # Descent on the minimised quantity: J itself, or -J for a maximised objective.
+            sg = -1.0 if self.MAXIMISE else 1.0
+            g_wob, g_rpm = sg * self._g_j[0], sg * self._g_j[1]
+            adapt_wob = sat(g_wob - c.k_wob_mpa_per_kg, c.sigma_wob_mpa_per_kg) * c.gain_wob_kg_s * dt
+            adapt_rpm = sat(g_rpm - c.k_rpm_mpa_per_rpm, c.sigma_rpm_mpa_per_rpm) * c.gain_rpm_s * dt
         # Adaptation is subtracted (descent on J): adapt_wob < 0 means the WOB base increases.
-        predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=adapt_wob < 0.0)
-        if predictive:
+        predictive, lam = self._constrain(adapt_wob < 0.0, t_avg, sample.torque, dt)
+        if predictive or self._reactive.active:
             adapt_wob = 0.0
-        t_filt = self._torque_avg.push(sample.torque)
-        lam = self._reactive.update(t_filt, dt)
-        if self._reactive.active:
-            adapt_wob = 0.0
-            if c.freeze_rpm_on_reactive:
-                adapt_rpm = 0.0
+        if self._reactive.active and c.freeze_rpm_on_reactive:
+            adapt_rpm = 0.0
         limited_wob = -c.limits.allow_wob(self.wob0, c.amplitude_wob_kg, -adapt_wob)
         limited_rpm = -c.limits.allow_rpm(self.rpm0, c.amplitude_rpm, -adapt_rpm)
         apriori = limited_wob != adapt_wob or limited_rpm != adapt_rpm
         adapt_wob, adapt_rpm = limited_wob, limited_rpm
-        self.wob0 -= adapt_wob + lam
-        self.rpm0 -= adapt_rpm
-        self.wob0 = c.limits.clamp_wob(self.wob0)
-        self.rpm0 = c.limits.clamp_rpm(self.rpm0)
+        self.wob0 = c.limits.clamp_wob(self.wob0 - (adapt_wob + lam))
+        self.rpm0 = c.limits.clamp_rpm(self.rpm0 - adapt_rpm)
         d_wob = self._sq_wob(self._tau_s)
         d_rpm = self._sq_rpm(self._tau_s)
-        wob_sp = self.wob0 + d_wob
-        rpm_sp = self.rpm0 + d_rpm
-        wob_sp = c.limits.clamp_wob(wob_sp)
-        rpm_sp = c.limits.clamp_rpm(rpm_sp)
+        wob_sp = c.limits.clamp_wob(self.wob0 + d_wob)
+        rpm_sp = c.limits.clamp_rpm(self.rpm0 + d_rpm)
         self._state = SeekerState(
             steps=self._steps,
             objective=j,
-            g_wob=self._g_wob,
-            g_rpm=self._g_rpm,
+            g_wob=self._g_j[0],
+            g_rpm=self._g_j[1],
             g_torque=self._g_t,
             t_avg=t_avg,
             adapt_wob=-adapt_wob,
@@ -301,22 +240,6 @@ class WobRpmSeeker:
         return Setpoint(wob=wob_sp, rpm=rpm_sp, wob0=self.wob0, rpm0=self.rpm0)
 
     # --- internals -----------------------------------------------------------------------------
-    def _check_formation(self, row: tuple[float, float, float, float]) -> None:
-        """Formation-change guard: a step of the response drops the window and pauses adaptation."""
-        if self._guard is None or not self._fitted:
-            return
-        r = prediction_residual(self._window, _J, (_WOB, _RPM), (self._g_wob, self._g_rpm), row)
-        if self._guard.update(r, self._window.mean(_J)):
-            self.formation_changes += 1
-            logger.info("formation change detected at step %d (residual %.4g): window dropped, re-exciting",
-                        self._steps, r)
-            self._window = SlidingMoments(4, self.config.window_samples)
-            self._refill = self.config.window_samples
-            self._fitted = False
-
-    def _check_dt(self, dt: float) -> None:
-        self._dt_monitor.check(dt)
-
     def _reject(self, sample: Sample, where: str) -> None:
         self._rejected += 1
         level = logging.WARNING if self._rejected == 1 else logging.DEBUG

@@ -19,29 +19,18 @@ second at dt = 0.02 s - that is what :meth:`WobSeeker.article2_lab` configures.
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from controller.constraints import AprioriLimits, PredictiveGate, ReactivePI, ReactiveReset
-from controller.estimators import MovingAverage
-from controller.excitation import SquareWave
-from controller.formation_guard import FormationGuard, GuardConfig, prediction_residual
-from controller.lsq import SlidingMoments
-from controller.objectives import bit_area_mm2, mse_mpa, rop_minus_mu_wob, rop_over_mse
+from controller.constraints import AprioriLimits, ReactiveReset
+from controller.formation_guard import GuardConfig
+from controller.objectives import mse_mpa, rop_minus_mu_wob, rop_over_mse
 from controller.sample import Sample, SeekerState, Setpoint
-from controller.seeker_checks import (
-    DtMonitor,
-    require_choice,
-    require_positive,
-    require_window_periods,
-    window_samples,
-)
-from gateway.contract.errors import ConfigError
+from controller.seeker_base import SeekerBase
+from controller.seeker_checks import require_choice, require_positive, require_window_periods, window_samples
+from controller.seeker_parts import PRODUCT_PARTS, SeekerParts
 from gateway.contract.units import CM_MIN_PER_M_H
-
-logger = logging.getLogger(__name__)
 
 _WOB, _T, _J = 0, 1, 2
 
@@ -105,31 +94,22 @@ class WobSeekerConfig:
         return int(self.window_periods) * window_samples("excitation period", self.period_s, self.dt_s)
 
 
-class WobSeeker:
+class WobSeeker(SeekerBase):
     """Constrained single-variable ES on WOB (Articles 1-2): ``step(sample, dt) -> Setpoint``."""
 
-    def __init__(self, config: WobSeekerConfig) -> None:
-        self.config = config
+    X_COLUMNS = (_WOB,)
+    T_COLUMN = _T
+    J_COLUMN = _J
+
+    def __init__(self, config: WobSeekerConfig, parts: SeekerParts = PRODUCT_PARTS) -> None:
+        super().__init__(config, parts, config.amplitude_kg)
+        self.config: WobSeekerConfig = config
         #: Whether the objective is maximised (ROP - mu*WOB, ROP/MSE) or minimised (MSE).
         self.MAXIMISE = config.objective != "mse"
-        self._area_mm2 = bit_area_mm2(config.bit_diameter_in)
-        self._dt_monitor = DtMonitor(config.dt_s, config.window_samples)
-        try:
-            self._sq = SquareWave(config.amplitude_kg, config.period_s, config.square_wave)
-        except ValueError as e:
-            raise ConfigError(str(e)) from e
-        self._gate = PredictiveGate(config.torque_limit_nm, config.amplitude_kg, config.safety_factor,
-                                    only_increases=not config.gate_both_directions)
+        self._sq = self._square_wave(config.amplitude_kg, config.period_s)
         self.reset()
 
     # --- presets -------------------------------------------------------------------------------
-    @classmethod
-    def _preset(cls, base: WobSeekerConfig, overrides: dict[str, Any]) -> WobSeeker:
-        try:
-            return cls(replace(base, **overrides))
-        except TypeError as e:
-            raise ConfigError(f"unknown WobSeeker option: {e}") from e
-
     @classmethod
     def article2_lab(cls, wob0: float = 15.0, **overrides: Any) -> WobSeeker:
         """Article 2 Table 1 (lab rig, 50 Hz): A = 2.5 kg, P = 40 s, mu = 0.1 cm/min/kg, gamma 0.006 per sample.
@@ -174,28 +154,8 @@ class WobSeeker:
     # --- public API ----------------------------------------------------------------------------
     def reset(self, wob0: float | None = None) -> None:
         """Empty the windows and restart the excitation at the given (or configured) base WOB."""
-        c = self.config
-        self.wob0 = float(c.wob0_kg if wob0 is None else wob0)
-        self._window = SlidingMoments(3, c.window_samples)
-        self._torque_avg = MovingAverage(max(1, int(round(c.reactive_avg_s / c.dt_s))))
-        self._reactive = ReactivePI(c.torque_limit_nm, c.kp_kg_per_nm, c.ki_kg_per_nm_s, c.reactive_reset)
-        self._steps = 0
-        self._tau_s = 0.0
-        self._g_wob = self._g_t = 0.0
-        self._rejected = 0
-        self._state = SeekerState()
-        self._guard = None if c.formation_guard is None else FormationGuard(c.formation_guard, c.window_samples)
-        self._fitted = False  # a fit of the current window exists (the guard's reference)
-        self._refill = 0  # samples still needed after the guard dropped the window
-        self.formation_changes = 0
-
-    @property
-    def state(self) -> SeekerState:
-        return self._state
-
-    @property
-    def window_samples(self) -> int:
-        return self._window.window
+        self.wob0 = float(self.config.wob0_kg if wob0 is None else wob0)
+        self._reset_learning()
 
     def objective(self, sample: Sample) -> float:
         """``J = ROP*rop_scale - mu*WOB`` (Eq. 2), ROP/MSE or MSE (``inf`` when ROP <= 0)."""
@@ -218,38 +178,18 @@ class WobSeeker:
     def step(self, sample: Sample, dt: float) -> Setpoint:
         """Record ``sample`` (measured ``dt`` s after the previous call), adapt, and return the next setpoint."""
         c = self.config
-        self._check_dt(dt)
-        self._steps += 1
-        self._tau_s += dt
+        self._begin_step(dt)
         j = self.objective(sample)
-        row = (sample.wob, sample.torque, j)
-        valid = math.isfinite(j)
-        if valid:
-            self._check_formation(row)
-            self._window.push(row)
-            self._refill = max(0, self._refill - 1)
-        else:
+        valid = self._record((sample.wob, sample.torque, j))
+        if not valid:
             self._rejected += 1
-        t_filt = self._torque_avg.push(sample.torque)
         t_avg = self._window.mean(_T)
         delta = 0.0
-        adapting = False
-        suspect = self._guard is not None and self._guard.suspect
-        if valid and self._steps > self._window.window and self._refill == 0 and not suspect:
-            fit_j = self._window.slopes(_J, (_WOB,))
-            fit_t = self._window.slopes(_T, (_WOB,))
-            if fit_j is not None:
-                self._g_wob = fit_j[0]
-                self._fitted = True
-                adapting = True
-                delta = (1.0 if self.MAXIMISE else -1.0) * c.gain * self._g_wob * dt
-            if fit_t is not None:
-                self._g_t = fit_t[0]
-        predictive = self._gate.blocks(t_avg, self._g_t, wob_increase=delta > 0.0)
-        if predictive:
-            delta = 0.0
-        lam = self._reactive.update(t_filt, dt)
-        if self._reactive.active:
+        adapting = valid and self._fit()
+        if adapting:
+            delta = (1.0 if self.MAXIMISE else -1.0) * c.gain * self._g_j[0] * dt
+        predictive, lam = self._constrain(delta > 0.0, t_avg, sample.torque, dt)
+        if predictive or self._reactive.active:
             delta = 0.0
         limited = c.limits.allow_wob(self.wob0, c.amplitude_kg, delta)
         apriori = limited != delta
@@ -267,7 +207,7 @@ class WobSeeker:
         self._state = SeekerState(
             steps=self._steps,
             objective=j,
-            g_wob=self._g_wob,
+            g_wob=self._g_j[0],
             g_torque=self._g_t,
             t_avg=t_avg,
             adapt_wob=delta,
@@ -281,19 +221,3 @@ class WobSeeker:
             rejected_samples=self._rejected,
         )
         return Setpoint(wob=wob_sp, rpm=c.rpm, wob0=self.wob0, rpm0=c.rpm)
-
-    def _check_formation(self, row: tuple[float, float, float]) -> None:
-        """Formation-change guard: a step of the response drops the window and pauses adaptation."""
-        if self._guard is None or not self._fitted:
-            return
-        r = prediction_residual(self._window, _J, (_WOB,), (self._g_wob,), row)
-        if self._guard.update(r, self._window.mean(_J)):
-            self.formation_changes += 1
-            logger.info("formation change detected at step %d (residual %.4g): window dropped, re-exciting",
-                        self._steps, r)
-            self._window = SlidingMoments(3, self.config.window_samples)
-            self._refill = self.config.window_samples
-            self._fitted = False
-
-    def _check_dt(self, dt: float) -> None:
-        self._dt_monitor.check(dt)
