@@ -1,5 +1,8 @@
 """The bridge: the only module that imports both python-can and Zenoh; wires them to the control core.
 
+The Zenoh entities are declared by :mod:`gateway.zenoh_side`; frames are encoded and sent by
+:mod:`gateway.can_tx`; this module owns the event queue and the control thread between them.
+
 Threads: the CAN reader (:class:`~gateway.canlink.CanLink`) and the Zenoh callbacks only enqueue
 events; one control thread owns :class:`~gateway.control.ControlCore`, the codec counters and
 every send. A RIG_CLOCK frame runs a cycle (drive commands out, ``meas`` published); an accepted
@@ -25,11 +28,12 @@ import can
 import zenoh
 import zenoh.ext
 
+from gateway.can_tx import CanTransmitter
 from gateway.canlink import BusFactory, CanLink
 from gateway.commands import CommandKind
 from gateway.config import GatewayConfig
 from gateway.contract.codec import DecodedFrame, RigCodec, TxCounter
-from gateway.contract.errors import ConfigError, FrameError, LinkError, RigbusError
+from gateway.contract.errors import ConfigError, FrameError, RigbusError
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING, StepReply, pack
 from gateway.contract.states import GatewayState
@@ -43,12 +47,11 @@ from gateway.report import config_report, state_report
 from gateway.rigclock import RigClockSource
 from gateway.rxstream import LiveStreamTracker
 from gateway.snapshot import LinkSnapshot
+from gateway.zenoh_side import GatewayEndpoints, Handlers
 
 logger = logging.getLogger(__name__)
 #: Per-frame log level, below DEBUG (as python-can's RECV_LOGGING_LEVEL).
 FRAME_LOG_LEVEL = 9
-#: ``meas`` samples per rig second: one per RIG_CLOCK cycle (rig.dbc GenMsgCycleTime 20 ms).
-MEAS_RATE_HZ = 50.0
 #: Frames the gateway itself transmits; seen on the bus they come from another node and are ignored.
 OWN_FRAMES = frozenset({"HOIST_CMD", "TOPDRIVE_CMD", "PUMP_CMD", "STEP_ACK"})
 #: Status frames the drive profile provides (decoded from the DBC, or made from CiA 402 PDOs).
@@ -98,6 +101,8 @@ class Gateway:
         self.link = CanLink(bus_factory, cfg.link, self._on_can_message, self._on_link, record_path)
         #: How the hoist and top drive are spoken to (``[drives] profile``): see gateway.drives.
         self.drives = make_profile(cfg, self.codec, self.tx, self.link.send)
+        self.can_tx = CanTransmitter(self.codec, self.tx, self.link, self.drives, self.health,
+                                     on_send_failed=lambda cause: self._handle_link(False, cause))
         self.latch = EstopLatchFile(latch_path) if latch_path is not None else None
         if self.latch is not None and self.latch.persisted:
             previous = self.latch.latched_at_start()
@@ -110,7 +115,7 @@ class Gateway:
         self._estop_arrival = -1  # arrival number of the last active e-stop handled
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._declared: list[Any] = []
+        self.endpoints = GatewayEndpoints(session, self.keys, cfg.publish)
         self.clock = RigClockSource(cfg.link)
         self._state_seq = 0
         self._t0_mono = time.monotonic()
@@ -131,23 +136,11 @@ class Gateway:
         ``threads=False`` (tests, deterministic): open the bus now and let the caller drive
         everything with :meth:`poll`.
         """
-        s, k = self.session, self.keys
-        enc = zenoh.Encoding(ENCODING)
-        self._pub_meas = self._declare_meas_publisher(enc)
-        self._pub_state = s.declare_publisher(k.state_gateway, encoding=enc,
-                                              congestion_control=zenoh.CongestionControl.DROP)
-        for kind in CommandKind:
-            key = getattr(k, f"cmd_{kind.value}")
-            self._declared.append(s.declare_subscriber(key, self._command_handler(kind)))
         self._config_reply = pack(self.config_snapshot())
-        self._declared.append(s.declare_queryable(k.config_gateway, self._on_config_query))
-        self._declared.append(s.declare_queryable(k.tare, self._on_tare_query))
-        self._declared.append(s.declare_subscriber(
-            k.lockstep_controller, lambda sample: self._put(Event.STEP_REPLY, sample.payload.to_bytes())))
-        self._declared.append(s.liveliness().declare_subscriber(
-            k.alive_controller, lambda sample: self._put(Event.CONTROLLER, sample.kind == zenoh.SampleKind.PUT),
-            history=True))
-        self._token = s.liveliness().declare_token(k.alive_gateway)
+        self.endpoints.declare(Handlers(
+            command=self._command_handler, config_query=self._on_config_query, tare_query=self._on_tare_query,
+            step_reply=lambda data: self._put(Event.STEP_REPLY, data),
+            controller_alive=lambda present: self._put(Event.CONTROLLER, present)))
         self.drives.start()
         if not threads:
             self.link.open_now()
@@ -157,25 +150,6 @@ class Gateway:
         self.link.start()
         logger.warning("gateway for rig %s started on %s", self.cfg.rig_id, self.bus_description or "CAN")
 
-    def _declare_meas_publisher(self, enc: zenoh.Encoding) -> Any:
-        """The ``meas`` publisher: with a bounded cache of past samples, so subscribers recover a partition.
-
-        The cache (``publish.meas_history_s`` at 50 Hz) answers the queries of advanced subscribers
-        (``python -m gateway.telemetry record``) that detected a gap through the heartbeat; plain
-        subscribers see an ordinary publisher. A cache of 0 declares a plain publisher.
-        """
-        pub_cfg = self.cfg.publish
-        samples = int(round(pub_cfg.meas_history_s * MEAS_RATE_HZ))
-        if samples <= 0:
-            return self.session.declare_publisher(self.keys.meas, encoding=enc,
-                                                  congestion_control=zenoh.CongestionControl.DROP, express=True)
-        return zenoh.ext.declare_advanced_publisher(
-            self.session, self.keys.meas, encoding=enc, congestion_control=zenoh.CongestionControl.DROP,
-            express=True, cache=zenoh.ext.CacheConfig(max_samples=samples),
-            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=pub_cfg.miss_heartbeat_s),
-            publisher_detection=True,
-        )
-
     def stop(self) -> None:
         """Stop the threads, command the drives to stop (hoist quick stop, top drive ramp down), close."""
         self._stop.set()
@@ -184,16 +158,14 @@ class Gateway:
         self._send_shutdown()
         self.drives.stop()
         self.link.stop()
-        for entity in [*self._declared, self._token, self._pub_meas, self._pub_state]:
-            entity.undeclare()
-        self._declared.clear()
+        self.endpoints.undeclare()
 
     def _send_shutdown(self) -> None:
         if not self.link.up:
             return
         hold = {"velocity_setpoint": 0.0, "enable": 0, "reset": 0}
         spin_down = {"rpm_setpoint": 0.0, "enable": 0, "reset": 0}
-        self._send(DriveCommands(hold, spin_down, {"flow_setpoint": 0.0, "enable": 0}))
+        self.can_tx.send_commands(DriveCommands(hold, spin_down, {"flow_setpoint": 0.0, "enable": 0}))
 
     def __enter__(self) -> Gateway:
         self.start()
@@ -348,7 +320,7 @@ class Gateway:
     def _tick_drives(self, now_mono: float) -> None:
         """The drive profile's periodic frames (the CiA 402 heartbeat), sent from the control loop."""
         for msg in self.drives.tick(now_mono):
-            self._send_msg("drive heartbeat", msg)
+            self.can_tx.send_msg("drive heartbeat", msg)
 
     def _handle_frame(self, msg: can.Message) -> None:
         if self.lockstep.holding and not self.drives.wall_time_frame(msg.arbitration_id):
@@ -427,56 +399,15 @@ class Gateway:
         if self.core.decision.state is not self._published_state:
             self.publish_state()
         if meas is not None:
-            self._pub_meas.put(meas.to_payload())
-        self._send(commands)
+            self.endpoints.put_meas(meas.to_payload())
+        self.can_tx.send_commands(commands)
         gate = self.lockstep
         # after the step's drive commands: the rig may take its next step
         if rig_step and gate.active and gate.started and meas is not None \
-                and self._send_frame("STEP_ACK", {"time": meas.t}):
+                and self.can_tx.send_frame("STEP_ACK", {"time": meas.t}):
             gate.acked(meas.t, time.monotonic())
             # Held for the controller: the rig waits for us, so this is no time of the rig's.
             self.core.clock_guard.set_held(gate.holding, self.monotonic())
-
-    def _send(self, commands: DriveCommands) -> None:
-        if not self.link.up:
-            return
-        try:  # the drive profile encodes the hoist and top-drive parts; the pump stays on the DBC
-            frames = self.drives.encode(commands)
-        except (RigbusError, ValueError) as e:  # an encode error is our bug: never send a wrong frame
-            self.health.bus_errors["encode"] += 1
-            logger.error("drive commands not encoded (%s): %s", commands, e)
-            frames = []
-        for msg in frames:
-            if self._send_msg(f"0x{msg.arbitration_id:03X}", msg) is None:
-                return  # the link failed: the rest would fail too
-        if commands.pump is not None:
-            self._send_frame("PUMP_CMD", commands.pump)
-
-    def _send_frame(self, name: str, signals: dict[str, Any]) -> bool | None:
-        """Encode and send one frame: True if sent, False if not (link down, encode error), None if the send failed."""
-        if not self.link.up:
-            return False
-        try:
-            msg = self.codec.encode_message(name, signals, self.tx.next(name))
-        except RigbusError as e:  # an encode error is our bug: never send a wrong frame
-            self.health.bus_errors["encode"] += 1
-            logger.error("%s not encoded (%s): %s", name, signals, e)
-            return False
-        return self._send_msg(name, msg)
-
-    def _send_msg(self, name: str, msg: can.Message) -> bool | None:
-        """Send one built frame: True if sent, False if the link is down, None if the send failed."""
-        if not self.link.up:
-            return False
-        try:
-            self.link.send(msg)
-            self.health.frames_tx += 1
-            return True
-        except LinkError as e:
-            self.health.bus_errors["send"] += 1
-            logger.error("%s not sent: %s", name, e)
-            self._handle_link(False, str(e))
-            return None
 
     # --- lock-step (gateway/lockstep.py) -------------------------------------------------------
     def _lockstep_hello(self, t_s: float) -> None:
@@ -484,7 +415,7 @@ class Gateway:
         if self.lockstep.should_start(time.monotonic()):
             logger.warning("lock-step rig: starting rig time (controller %s)",
                            "present" if self.lockstep.controller_present else "absent: start timeout")
-            self._send_frame("STEP_ACK", {"time": t_s})
+            self.can_tx.send_frame("STEP_ACK", {"time": t_s})
 
     def _handle_step_reply(self, data: bytes) -> None:
         try:
@@ -523,7 +454,7 @@ class Gateway:
             commands = DriveCommands(commands.hoist, None)
         elif kind is CommandKind.TOPDRIVE:
             commands = DriveCommands(None, commands.topdrive)
-        self._send(commands)
+        self.can_tx.send_commands(commands)
         if kind in (CommandKind.ESTOP, CommandKind.RESET):
             self.publish_state()
 
@@ -571,4 +502,4 @@ class Gateway:
         if self.latch is not None:
             self.latch.sync(self.core.decision.state is GatewayState.ESTOP, self.core.decision.reasons)
         self._published_state = self.core.decision.state
-        self._pub_state.put(pack(self.state_snapshot()))
+        self.endpoints.put_state(pack(self.state_snapshot()))
