@@ -16,15 +16,18 @@ from __future__ import annotations
 from controller.classical import ClassicalEs
 from controller.constraints import AprioriLimits, ReactiveReset
 from controller.sample import Sample, SeekerState, Setpoint
+from controller.seeker_parts import PRODUCT_PARTS, SeekerParts
 from controller.warmstart import StepTestConfig, WarmStart
 from controller.wob_rpm_seeker import WobRpmSeeker, WobRpmSeekerConfig
 from controller.wob_seeker import WobSeeker, WobSeekerConfig
 
 __all__ = [
+    "PRODUCT_PARTS",
     "AprioriLimits",
     "ClassicalEs",
     "ReactiveReset",
     "Sample",
+    "SeekerParts",
     "SeekerState",
     "Setpoint",
     "StepTestConfig",

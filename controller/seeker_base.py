@@ -65,6 +65,8 @@ class SeekerTuning(Protocol):
     def formation_guard(self) -> GuardConfig | None: ...
     @property
     def square_wave(self) -> str: ...
+    @property
+    def wob_amplitude_kg(self) -> float: ...
 
 
 class SeekerBase:
@@ -75,7 +77,7 @@ class SeekerBase:
     T_COLUMN: ClassVar[int]
     J_COLUMN: ClassVar[int]
 
-    def __init__(self, config: Any, parts: SeekerParts, amplitude_wob_kg: float) -> None:
+    def __init__(self, config: Any, parts: SeekerParts) -> None:
         tuning: SeekerTuning = config
         self.config = config
         #: The building blocks (window, gate, reactive PI, Eq. 13); the product's unless a reproduction injects others.
@@ -83,7 +85,7 @@ class SeekerBase:
         self._dt_monitor = DtMonitor(tuning.dt_s, tuning.window_samples)
         self._area_mm2 = bit_area_mm2(tuning.bit_diameter_in)
         self._gate = parts.gate(
-            tuning.torque_limit_nm, amplitude_wob_kg, tuning.safety_factor, not tuning.gate_both_directions
+            tuning.torque_limit_nm, tuning.wob_amplitude_kg, tuning.safety_factor, not tuning.gate_both_directions
         )
 
     # --- preset --------------------------------------------------------------------------------
@@ -91,7 +93,7 @@ class SeekerBase:
     def _preset(cls: type[_S], base: Any, overrides: dict[str, Any], parts: SeekerParts = PRODUCT_PARTS) -> _S:
         """A seeker of ``base`` with config fields ``overrides`` replaced; an unknown field is a ConfigError."""
         try:
-            return cls(replace(base, **overrides), parts)  # type: ignore[call-arg]
+            return cls(replace(base, **overrides), parts)
         except TypeError as e:
             raise ConfigError(f"unknown {cls.__name__} option: {e}") from e
 

@@ -112,6 +112,11 @@ class WobRpmSeekerConfig:
         window_samples("WOB period", self.period_wob_s, self.dt_s)
 
     @property
+    def wob_amplitude_kg(self) -> float:
+        """WOB dither amplitude ``A_wob`` (the predictive gate's and the a-priori limits' margin)."""
+        return self.amplitude_wob_kg
+
+    @property
     def window_samples(self) -> int:
         """Least-squares window length: ``window_periods`` WOB periods, ``n*P_wob/dt`` samples."""
         return int(self.window_periods) * window_samples("WOB period", self.period_wob_s, self.dt_s)
@@ -125,7 +130,7 @@ class WobRpmSeeker(SeekerBase):
     J_COLUMN = _J
 
     def __init__(self, config: WobRpmSeekerConfig, parts: SeekerParts = PRODUCT_PARTS) -> None:
-        super().__init__(config, parts, config.amplitude_wob_kg)
+        super().__init__(config, parts)
         self.config: WobRpmSeekerConfig = config
         #: Whether the objective is maximised (ROP/MSE) or minimised (MSE).
         self.MAXIMISE = config.objective == "rop_over_mse"

@@ -89,6 +89,11 @@ class WobSeekerConfig:
         window_samples("excitation period", self.period_s, self.dt_s)
 
     @property
+    def wob_amplitude_kg(self) -> float:
+        """WOB dither amplitude ``A`` (the predictive gate's and the a-priori limits' margin)."""
+        return self.amplitude_kg
+
+    @property
     def window_samples(self) -> int:
         """Least-squares window length: ``window_periods`` excitation periods, ``n*P/dt`` samples."""
         return int(self.window_periods) * window_samples("excitation period", self.period_s, self.dt_s)
@@ -102,7 +107,7 @@ class WobSeeker(SeekerBase):
     J_COLUMN = _J
 
     def __init__(self, config: WobSeekerConfig, parts: SeekerParts = PRODUCT_PARTS) -> None:
-        super().__init__(config, parts, config.amplitude_kg)
+        super().__init__(config, parts)
         self.config: WobSeekerConfig = config
         #: Whether the objective is maximised (ROP - mu*WOB, ROP/MSE) or minimised (MSE).
         self.MAXIMISE = config.objective != "mse"
