@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from controller.sample import Sample, SeekerState, Setpoint
+from controller.warmstart2d import Box, TrustRegionTest
 from gateway.contract.errors import ConfigError
 
 
@@ -65,12 +66,24 @@ class StepTestConfig:
     #: WOB+RPM seeker: after the WOB stage, an RPM staircase of this step at the fitted WOB
     #: (up first; down instead if the first step up is worse); 0 = WOB only.
     rpm_step: float = 0.0
+    #: "staircase" (the WOB staircase above) or "trust_region" (WOB+RPM seeker: the 2-D sequential
+    #: design of controller.warmstart2d; ``step_kg``/``rpm_step`` are its initial half-widths).
+    design: str = "staircase"
+    #: Trust region: most points held in one test.
+    max_points: int = 16
+    #: Trust region: run the test again, around the current base, when the seeker's formation
+    #: guard detects a change (the seeker needs ``formation_guard=GuardConfig()``).
+    reexcite: bool = False
 
     def __post_init__(self) -> None:
         if not (self.step_kg > 0 and self.hold_s > 0 and 0 <= self.settle_s < self.hold_s and self.max_levels >= 2):
             raise ConfigError(f"warm start step test needs step > 0, 0 <= settle < hold, >= 2 levels: {self}")
         if not 0.0 < self.torque_fraction <= 1.0:
             raise ConfigError(f"warm start torque_fraction must be in (0, 1], got {self.torque_fraction}")
+        if self.design not in ("staircase", "trust_region"):
+            raise ConfigError(f"warm start design must be 'staircase' or 'trust_region', got {self.design!r}")
+        if self.design == "trust_region" and not (self.rpm_step > 0 and self.max_points >= 6):
+            raise ConfigError(f"trust-region warm start needs rpm_step > 0 and max_points >= 6: {self}")
 
     @classmethod
     def lab(cls) -> StepTestConfig:
@@ -81,6 +94,13 @@ class StepTestConfig:
     def full_scale(cls, rpm_step: float = 0.0) -> StepTestConfig:
         """Full-scale rig (Article 1/3 plants, 1 s steps): 1000 kg steps of 120 s (60 s settling)."""
         return cls(step_kg=1000.0, hold_s=120.0, settle_s=60.0, max_levels=12, rpm_step=rpm_step)
+
+    @classmethod
+    def full_scale_2d(cls) -> StepTestConfig:
+        """Article 3 plant (WOB+RPM, 1 s steps): trust region from +-1000 kg / +-8 rpm, 45 s per point
+        (15 s settling: actuator lags 4 s / 3 s), at most 16 points, re-run on a formation change."""
+        return cls(step_kg=1000.0, rpm_step=8.0, hold_s=60.0, settle_s=15.0, design="trust_region",
+                   max_points=20, reexcite=True)
 
 
 @dataclass(frozen=True)
@@ -149,10 +169,20 @@ class WarmStart:
         amp_rpm = float(getattr(seeker.config, "amplitude_rpm", 0.0))
         self._rpm_lo = lim.rpm_min + amp_rpm + lim.margin_rpm
         self._rpm_hi = lim.rpm_max - amp_rpm - lim.margin_rpm
+        #: Trust-region design (WOB+RPM): the running test, how often it was re-run.
+        self._tr: TrustRegionTest | None = None
+        self.reexcitations = 0
+        self._changes_seen = 0
+        if c.design == "trust_region":
+            if not hasattr(seeker, "rpm0"):
+                raise ConfigError("the trust-region warm start needs the WOB+RPM seeker")
+            self._start_trust_region(float(seeker.wob0), float(seeker.rpm0))  # type: ignore[attr-defined]
 
     @property
     def testing(self) -> bool:
         """True while the step test runs (before the wrapped seeker takes over)."""
+        if self._tr is not None:
+            return not self._tr.done
         return self.fitted_wob_kg is None
 
     @property
@@ -163,6 +193,8 @@ class WarmStart:
     def wob0(self) -> float:
         if not self.testing:
             return self.seeker.wob0
+        if self._tr is not None:
+            return self._tr.target[0]
         return float(self.fitted_wob_kg_pending) if self._rpm_stage else self._level_sp  # type: ignore[arg-type]
 
     def objective(self, sample: Sample) -> float:
@@ -173,6 +205,8 @@ class WarmStart:
         self.seeker.observe(sample, dt)
 
     def step(self, sample: Sample, dt: float) -> Setpoint:
+        if self._tr is not None:
+            return self._trust_region_step(sample, dt)
         if not self.testing:
             return self.seeker.step(sample, dt)
         if not (math.isfinite(dt) and dt > 0.0):
@@ -204,6 +238,45 @@ class WarmStart:
         return Setpoint(wob=self._level_sp, rpm=self._rpm, wob0=self._level_sp, rpm0=self._rpm)
 
     # --- internals -----------------------------------------------------------------------------
+    def _start_trust_region(self, wob_kg: float, rpm: float) -> None:
+        c = self.config
+        self._tr = TrustRegionTest(
+            step_kg=c.step_kg, step_rpm=c.rpm_step, hold_s=c.hold_s, settle_s=c.settle_s, max_points=c.max_points,
+            torque_fraction=c.torque_fraction, torque_limit_nm=self._torque_limit_nm, maximise=self._maximise,
+            centre=(wob_kg, rpm), box=Box(self._lo_kg, self._hi_kg, self._rpm_lo, self._rpm_hi))
+        self.fitted_wob_kg = self.fitted_rpm = None
+        self.start_wob_kg = wob_kg
+
+    def _trust_region_step(self, sample: Sample, dt: float) -> Setpoint:
+        tr = self._tr
+        assert tr is not None
+        if tr.done:
+            sp = self.seeker.step(sample, dt)
+            changes = int(getattr(self.seeker, "formation_changes", 0))
+            if not (self.config.reexcite and changes > self._changes_seen):
+                return sp
+            # The rock changed under ES: a fresh 2-D test around the current base, not an ES crawl.
+            self.reexcitations += 1
+            self._start_trust_region(float(self.seeker.wob0), float(self.seeker.rpm0))  # type: ignore[attr-defined]
+            tr = self._tr
+            assert tr is not None
+            w, r = tr.target
+            return Setpoint(wob=w, rpm=r, wob0=w, rpm0=r)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"Expected seeker dt to be a finite value > 0 s, but got {dt!r}.")
+        j = self.seeker.objective(sample)
+        tr.step(j, sample.torque, dt)
+        self._state = SeekerState(objective=j, t_avg=sample.torque)
+        if tr.done:
+            w, r = tr.result  # type: ignore[misc]
+            self.fitted_wob_kg, self.fitted_rpm = w, r
+            self.stop_reason = tr.stop_reason
+            self.seeker.reset(wob0=w, rpm0=r)  # type: ignore[call-arg]
+            self._changes_seen = 0  # reset() zeroes the seeker's counter
+        else:
+            w, r = tr.target
+        return Setpoint(wob=w, rpm=r, wob0=w, rpm0=r)
+
     def _close_level(self) -> None:
         if self._acc:
             w, j, t = (float(np.mean([a[i] for a in self._acc])) for i in range(3))

@@ -81,6 +81,11 @@ class WobSeekerConfig:
     #: Reactive form of Article 1: lambda is an offset on the setpoint (``WOB_SP = WOB_0 + d -
     #: lambda``, lambda = Kp*e + Ki*Psi*dt held while Psi is), not subtracted from WOB_0 every step.
     reactive_offset: bool = False
+    #: Seconds after each square-wave switch whose samples are kept out of the least squares
+    #: (0 = all samples, the articles). With ROP from a filter on the block position, the
+    #: autodriller's and the filter's transient after a switch correlates with the dither and
+    #: biases dJ/dWOB (controller_algorithms.md, "Settled samples").
+    lsq_settle_s: float = 0.0
 
     def __post_init__(self) -> None:
         require_positive("WobSeeker", self, ("period_s", "dt_s"))
@@ -185,8 +190,11 @@ class WobSeeker(SeekerBase):
         c = self.config
         self._begin_step(dt)
         j = self.objective(sample)
-        valid = self._record((sample.wob, sample.torque, j))
+        valid = math.isfinite(j)
         if not valid:
+            self._rejected += 1
+        elif self._settled(dt):  # lsq_settle_s: switch transients stay out of the window
+            self._record((sample.wob, sample.torque, j))
             self._rejected += 1
         t_avg = self._window.mean(_T)
         delta = 0.0
@@ -226,3 +234,12 @@ class WobSeeker(SeekerBase):
             rejected_samples=self._rejected,
         )
         return Setpoint(wob=wob_sp, rpm=c.rpm, wob0=self.wob0, rpm0=c.rpm)
+
+    def _settled(self, dt: float) -> bool:
+        """The sample was taken ``lsq_settle_s`` or more after the last switch of the square wave."""
+        settle = self.config.lsq_settle_s
+        if settle <= 0.0:
+            return True
+        # The sample answers the setpoint of the previous step (excitation time tau - dt).
+        since_switch = (self._tau_s - dt) % (self.config.period_s / 2.0)
+        return since_switch >= settle - 1e-9
