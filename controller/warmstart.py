@@ -28,6 +28,8 @@ from typing import Protocol
 
 import numpy as np
 
+from controller.es_gain import KestenGains, gain_of
+from controller.es_gain import apply as apply_gains
 from controller.sample import Sample, SeekerState, Setpoint
 from controller.warmstart2d import Box, TrustRegionTest
 from gateway.contract.errors import ConfigError
@@ -74,6 +76,9 @@ class StepTestConfig:
     #: Trust region: run the test again, around the current base, when the seeker's formation
     #: guard detects a change (the seeker needs ``formation_guard=GuardConfig()``).
     reexcite: bool = False
+    #: After the test, adapt the ES gains by Kesten's rule (controller.es_gain): full gain while
+    #: the base keeps moving one way, less once it reverses (the optimum found), never above 1x.
+    kesten: bool = False
 
     def __post_init__(self) -> None:
         if not (self.step_kg > 0 and self.hold_s > 0 and 0 <= self.settle_s < self.hold_s and self.max_levels >= 2):
@@ -97,10 +102,11 @@ class StepTestConfig:
 
     @classmethod
     def full_scale_2d(cls) -> StepTestConfig:
-        """Article 3 plant (WOB+RPM, 1 s steps): trust region from +-1000 kg / +-8 rpm, 45 s per point
-        (15 s settling: actuator lags 4 s / 3 s), at most 16 points, re-run on a formation change."""
-        return cls(step_kg=1000.0, rpm_step=8.0, hold_s=60.0, settle_s=15.0, design="trust_region",
-                   max_points=20, reexcite=True)
+        """Article 3 plant (WOB+RPM, 1 s steps): trust region from +-1500 kg / +-12 rpm, 60 s per point
+        (15 s settling: actuator lags 4 s / 3 s), at most 16 points, re-run on a formation change,
+        Kesten gains after it."""
+        return cls(step_kg=1500.0, rpm_step=12.0, hold_s=60.0, settle_s=15.0, design="trust_region",
+                   max_points=16, reexcite=True, kesten=True)
 
 
 @dataclass(frozen=True)
@@ -173,6 +179,9 @@ class WarmStart:
         self._tr: TrustRegionTest | None = None
         self.reexcitations = 0
         self._changes_seen = 0
+        self._gains: KestenGains | None = None
+        self._full_gains = {k: v for k, v in (("wob", gain_of(seeker.config, "wob")),  # type: ignore[attr-defined]
+                                              ("rpm", gain_of(seeker.config, "rpm"))) if v is not None}  # type: ignore[attr-defined]
         if c.design == "trust_region":
             if not hasattr(seeker, "rpm0"):
                 raise ConfigError("the trust-region warm start needs the WOB+RPM seeker")
@@ -252,11 +261,16 @@ class WarmStart:
         assert tr is not None
         if tr.done:
             sp = self.seeker.step(sample, dt)
+            if self._gains is not None:
+                self._gains.update(self.seeker)
             changes = int(getattr(self.seeker, "formation_changes", 0))
             if not (self.config.reexcite and changes > self._changes_seen):
                 return sp
             # The rock changed under ES: a fresh 2-D test around the current base, not an ES crawl.
             self.reexcitations += 1
+            if self._gains is not None:
+                apply_gains(self.seeker, self._full_gains)
+                self._gains = None
             self._start_trust_region(float(self.seeker.wob0), float(self.seeker.rpm0))  # type: ignore[attr-defined]
             tr = self._tr
             assert tr is not None
@@ -273,6 +287,8 @@ class WarmStart:
             self.stop_reason = tr.stop_reason
             self.seeker.reset(wob0=w, rpm0=r)  # type: ignore[call-arg]
             self._changes_seen = 0  # reset() zeroes the seeker's counter
+            if self.config.kesten:
+                self._gains = KestenGains(self.seeker, int(self.seeker.window_samples))  # type: ignore[attr-defined]
         else:
             w, r = tr.target
         return Setpoint(wob=w, rpm=r, wob0=w, rpm0=r)

@@ -6,16 +6,19 @@ fixed RPM (a coordinate fit) lands far from it. :class:`TrustRegionTest` steps W
 1. **design** - hold the centre and the four points ``centre +- (dW, 0)``, ``centre +- (0, dR)``
    (``dW, dR`` = the config's ``step_kg``, ``rpm_step`` times the trust radius), each for ``hold_s``,
    averaging the objective over the last ``hold_s - settle_s`` (actuators and filters settle first);
-2. **model** - least squares of a quadratic surface ``J(WOB, RPM)`` (full with the cross term
-   once 7 points are near, separable before) on the points within three radii of the centre,
-   in coordinates scaled by the radius;
+2. **model** - least squares of a quadratic surface ``J(WOB, RPM)`` (a plane with < 6 points,
+   separable with 6-7, with the cross term from 8) on the points within two radii of the centre
+   (at least the six nearest), in coordinates scaled by the radius;
 3. **move** - the model's minimum over the trust box ``centre +- (dW, dR)`` (a 21 x 21 grid, so
    curvature of any sign is handled), inside the a-priori limits and below the WOB ceiling, is
-   held next. If the refitted model says it is better than the centre it becomes the centre (the
-   radius doubles when the move reached the box edge, up to ``4x``), else the radius halves;
-4. stop when the radius falls below ``1/4``, after ``max_points`` points, or when a measured
-   torque reaches the limit (that point is dropped and the WOB ceiling set below it). The result
-   is the last model's minimum in the box around the centre (the centre itself without a model).
+   held next. If it measures better than the centre (the mean of the centre's holds) it becomes
+   the centre (the radius doubles when the move reached the box edge, up to ``2x``), else the
+   radius halves; a model minimum at the centre itself halves the radius too;
+4. stop when the radius falls below ``1/4`` (the first time for a centre held only once, the
+   centre is held again and the radius reset to 1/2: one lucky noisy reading does not end the
+   test), after ``max_points`` points, or when a measured torque reaches the limit (that point
+   is dropped and the WOB ceiling set to the highest WOB held without one: the test goes on below). The result is the
+   last model's minimum in the box around the centre (the centre itself without a model).
 
 Torque safety: a point whose torque, extrapolated linearly in WOB from the measured points,
 reaches ``torque_fraction`` of the limit is never held. Pure: counts ``dt``; no clock.
@@ -34,6 +37,8 @@ MAX_RADIUS = 2.0
 MIN_RADIUS = 0.25
 #: Points within this many radii of the centre (per axis) enter the model.
 FIT_RADII = 2.0
+#: Fewest points the model is fitted on.
+MIN_FIT = 6
 _GRID = np.linspace(-1.0, 1.0, 21)
 
 
@@ -102,7 +107,9 @@ class TrustRegionTest:
         if torque_nm >= self._torque_limit_nm:
             # This point drives into the limit: drop it, keep below its WOB, shrink and go on.
             w, _ = self._target  # type: ignore[misc]
-            self._wob_ceiling_kg = min(self._wob_ceiling_kg, w - 0.25 * self._steps[0])
+            # Above the highest WOB held without a violation nothing is known to be safe.
+            safe = [p.wob_kg for p in self.points if p.wob_kg < w]
+            self._wob_ceiling_kg = min(self._wob_ceiling_kg, max(safe) if safe else w - self._steps[0])
             self._acc.clear()
             self._queue = [q for q in self._queue if q[0] < self._wob_ceiling_kg]
             if not self._initial:
@@ -117,7 +124,7 @@ class TrustRegionTest:
         if self._acc:
             jm, tm = (float(np.mean([a[k] for a in self._acc])) for k in (0, 1))
             self.points.append(Point(self._target[0], self._target[1], jm, tm))  # type: ignore[index]
-            if not self._initial:
+            if not self._initial and (self.points[-1].wob_kg, self.points[-1].rpm) != self.centre:
                 self._judge(self.points[-1])
         self._acc.clear()
         return self._advance()
@@ -129,11 +136,14 @@ class TrustRegionTest:
         if self._initial and not self._queue:
             self._initial = False
         if not self._initial:
-            if self.radius < MIN_RADIUS - 1e-9:
-                return self._finish("trust radius below its minimum (converged)")
-            cand = self._candidate()
+            cand = self._candidate() if self.radius >= MIN_RADIUS - 1e-9 else None
             if cand is None:
-                return self._finish("no feasible move")
+                if self._centre_holds() >= 2:
+                    return self._finish("trust radius below its minimum (converged)")
+                # Converged on one hold only: hold the centre again (a noisy lucky reading would
+                # otherwise end the test early) and give the moves a second, smaller chance.
+                cand = self.centre
+                self.radius = 0.5
             self._queue = [cand]
         self._next()
         return self._target
@@ -145,16 +155,16 @@ class TrustRegionTest:
                 self._target = q
                 self._t = 0.0
                 return
-        if self._initial:
-            self._initial = False
-            cand = self._candidate()
-            self._target = cand if cand is not None else self.centre
-            self._t = 0.0
+        # Nothing queued is feasible: the design's end (or a lowered ceiling); move on from the model.
+        self._initial = False
+        cand = self._candidate()
+        self._target = cand if cand is not None else self.centre
+        self._t = 0.0
 
     def _judge(self, new: Point) -> None:
-        """Accept the move when the refitted model says it beats the centre; adapt the radius."""
+        """Accept the move when the refitted local model (or, without one, the measurement) prefers it."""
         model = self._fit()
-        if model is not None:
+        if model is not None and len(self.points) >= MIN_FIT:
             better = self._predict(model, new.wob_kg, new.rpm) < self._predict(model, *self.centre)
         else:
             better = self._sign * new.objective < self._sign * self._centre_objective()
@@ -167,9 +177,12 @@ class TrustRegionTest:
         else:
             self.radius *= 0.5
 
+    def _centre_holds(self) -> int:
+        return sum(1 for p in self.points if (p.wob_kg, p.rpm) == self.centre)
+
     def _centre_objective(self) -> float:
-        near = [p for p in self.points if (p.wob_kg, p.rpm) == self.centre]
-        return near[-1].objective if near else math.inf * self._sign
+        held = [p.objective for p in self.points if (p.wob_kg, p.rpm) == self.centre]
+        return float(np.mean(held)) if held else math.inf * self._sign
 
     def _candidate(self) -> tuple[float, float] | None:
         """Minimum of the model (or the best point's neighbourhood without one) in the trust box."""
@@ -218,7 +231,10 @@ class TrustRegionTest:
 
     def _fit(self) -> np.ndarray | None:
         """Quadratic model coefficients in the centre's scaled coordinates, or None (too few points)."""
-        near = [p for p in self.points if max(map(abs, self._scaled(p.wob_kg, p.rpm))) <= FIT_RADII + 1e-9]
+        dist = [max(map(abs, self._scaled(p.wob_kg, p.rpm))) for p in self.points]
+        order = sorted(range(len(self.points)), key=dist.__getitem__)
+        # The points within FIT_RADII, but at least the MIN_FIT nearest (the centre may have moved far).
+        near = [self.points[i] for i in order if dist[i] <= FIT_RADII + 1e-9 or order.index(i) < MIN_FIT]
         if len(near) < 3:
             self._model = None
             return None
