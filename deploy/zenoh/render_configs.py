@@ -59,6 +59,9 @@ class RigDeployment:
     #: Where the services will find the secrets at run time, if not ``secrets_dir`` (installing
     #: into a staging root reads ``<root>/etc/rigbus/tls`` but must name ``/etc/rigbus/tls``).
     runtime_secrets_dir: Path | None = None
+    #: A rig of a fleet (``make-fleet-certs.sh``): certificate CNs are ``<identity>.<rig id>`` and
+    #: the router admits the read-only ``control`` identity of the control room's router.
+    fleet: bool = False
 
     def __post_init__(self) -> None:
         if not _RIG_ID_RE.match(self.rig_id):
@@ -93,10 +96,28 @@ def _secret_path(dep: RigDeployment, name: str) -> str:
     return json.dumps(str((dep.runtime_secrets_dir or dep.secrets_dir) / name))
 
 
+def cert_common_name(dep: RigDeployment, identity: str) -> str:
+    """The CN the router's ACL expects on ``identity``'s certificate (as make-rig-certs.sh issues it)."""
+    return f"{identity}.{dep.rig_id}" if dep.fleet else identity
+
+
+def _fleet_acl(dep: RigDeployment) -> dict[str, str]:
+    """The rule, subject and policy text that a fleet rig's router adds (empty for a lone rig)."""
+    if not dep.fleet:
+        return {"FLEET_RULES": "", "FLEET_SUBJECTS": "", "FLEET_POLICIES": ""}
+    text = _template("router-fleet-acl.json5.in").substitute(RIG_ID=dep.rig_id)
+    rules, rest = text.split("@@SUBJECTS@@\n")
+    subjects, policies = rest.split("@@POLICIES@@\n")
+    return {"FLEET_RULES": rules.rstrip("\n"), "FLEET_SUBJECTS": "\n" + subjects.rstrip("\n"),
+            "FLEET_POLICIES": "\n" + policies.rstrip("\n")}
+
+
 def render_router(dep: RigDeployment) -> str:
     """The router's json5 text."""
     return _template("router.json5.in").substitute(
         RIG_ID=dep.rig_id,
+        **{f"CN_{i.upper()}": json.dumps([cert_common_name(dep, i)]) for i in CLIENT_IDENTITIES},
+        **_fleet_acl(dep),
         ROUTER_LISTEN=json.dumps(list(dep.router_listen)),
         CA_PEM=_secret_path(dep, "ca.pem"),
         ROUTER_PEM=_secret_path(dep, "router.pem"),
@@ -109,6 +130,11 @@ def render_client(dep: RigDeployment, identity: str) -> str:
     """The json5 text of client ``identity`` (gateway, controller, operator or telemetry)."""
     if identity not in CLIENT_IDENTITIES:
         raise RenderError(f"identity {identity!r} is not one of {CLIENT_IDENTITIES}")
+    return render_identity_client(dep, identity)
+
+
+def render_identity_client(dep: RigDeployment, identity: str) -> str:
+    """Client config of any identity with ``<identity>.{pem,key,password}`` in the secrets dir."""
     return _template("client.json5.in").substitute(
         RIG_ID=dep.rig_id,
         IDENTITY=identity,
@@ -131,9 +157,14 @@ def render_all(dep: RigDeployment) -> dict[str, str]:
 
 def write_all(dep: RigDeployment, out_dir: Path) -> list[Path]:
     """Render and write every config into ``out_dir`` (files 0600: clients hold passwords)."""
+    return write_files(render_all(dep), out_dir)
+
+
+def write_files(files: Mapping[str, str], out_dir: Path) -> list[Path]:
+    """Write ``{file name: text}`` into ``out_dir``, each file 0600."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, text in render_all(dep).items():
+    for name, text in files.items():
         path = out_dir / name
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
