@@ -53,6 +53,8 @@ SETTLE_S = 1.5
 CUT_S = 20.0
 #: After the heal, how long the recorder gets to recover the cut from the gateway's cache, s.
 RECOVER_S = 5.0
+#: What the control room's liveliness query must list.
+ALIVE = {"rig/rig1/alive/gateway", "rig/rig1/alive/controller", "rig/rig2/alive/gateway"}
 CLIENTS = [sys.executable, "-m", "tests.support.fleet_clients"]
 _CANDUMP = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]+)#([0-9A-Fa-f]*)")
 
@@ -115,9 +117,8 @@ class SecureFleet:
     remote: HostProcess
     watch: HostProcess
     logger: HostProcess
-    recorder: HostProcess
     bus_log: Path
-    recording: Path
+    tmp_path: Path
 
     def latest(self) -> dict:
         """The remote reader's newest view: meas counts per rig and liveliness tokens."""
@@ -161,14 +162,13 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureFleet]:
         control = topo.start("control", "control-router", [py, "-m", "gateway.router", "--zenoh-config",
                                                            str(conf / "fleet" / "router.json5")])
         assert topo.wait_log(control, "ready", 60), control.log()
-        recording = tmp_path / "control-rig1.mcap"
-        recorder = topo.start("control", "recorder", [
-            py, "-m", "gateway.telemetry", "record", "--out", str(recording), "--zenoh-config",
-            str(conf / "fleet" / "control.json5"), "--rig-id", "rig1", "--quiet", "--history", "5000"])
         for rig in ("rig1", "rig2"):
             topo.start(rig, f"{rig}-gateway", [
                 py, "-m", "gateway", "run", "-i", "remote", "-c", f"ws://127.0.0.1:{CAN_PORT}/", "--rig-id", rig,
                 "--zenoh-config", str(conf / rig / "gateway.json5"), "--wall-duration", "200"])
+        # rig1's real controller, never started (WAIT_START): it only holds its liveliness token.
+        topo.start("rig1", "rig1-controller", [py, "-m", "controller", "run", "--rig-id", "rig1", "--zenoh-config",
+                                               str(conf / "rig1" / "controller.json5"), "--wall-duration", "200"])
         bus_log = tmp_path / "rig2-bus.log"
         logger = topo.start("rig2", "rig2-can-logger", [py, "-u", "-m", "can.logger", "-i", "remote", "-c",
                                                         f"ws://127.0.0.1:{CAN_PORT}/", "-f", str(bus_log)])
@@ -177,9 +177,8 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureFleet]:
         remote = topo.start("remote", "remote-reader", [*CLIENTS, "remote", "--config",
                                                         str(conf / "fleet" / "control.json5"), "--duration", "180"],
                             env=env)
-        f = SecureFleet(topo, conf, env, remote, watch, logger, recorder, bus_log, recording)
-        both = {"rig/rig1/alive/gateway", "rig/rig2/alive/gateway"}
-        assert _wait(lambda: both <= set(f.latest()["alive"]) and
+        f = SecureFleet(topo, conf, env, remote, watch, logger, bus_log, tmp_path)
+        assert _wait(lambda: set(f.latest()["alive"]) >= ALIVE and
                      all(f.latest()["counts"].get(r, 0) > 50 for r in ("rig1", "rig2")), 90), (
             f"the remote reader (control identity) saw {f.latest()}\n{remote.log()[-2000:]}\n{control.log()[-2000:]}")
         print(f"\nremote reader (control identity): meas per rig {f.latest()['counts']}, alive {f.latest()['alive']}")
@@ -187,9 +186,10 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureFleet]:
 
 
 def test_the_control_room_reads_both_rigs_and_their_liveliness(fleet: SecureFleet) -> None:
-    """Over TLS, with the read-only identity: rig/*/meas from both rigs, both gateways alive."""
+    """Over TLS, with the read-only identity: rig/*/meas from both rigs; which process of which rig
+    is up (both gateways, rig1's controller; rig2 runs none)."""
     view = fleet.latest()
-    assert {"rig/rig1/alive/gateway", "rig/rig2/alive/gateway"} <= set(view["alive"]), view
+    assert set(view["alive"]) >= ALIVE and "rig/rig2/alive/controller" not in view["alive"], view
     before = view["counts"]
     assert _wait(lambda: all(fleet.latest()["counts"][r] > before[r] + 50 for r in ("rig1", "rig2")), 10), (
         before, fleet.latest())
@@ -290,6 +290,13 @@ def test_a_partition_under_the_secure_configs_loses_no_meas(fleet: SecureFleet) 
     """Cut rig1–control for CUT_S: the control room's recorder (control identity, an advanced
     subscriber) recovers every meas of the cut from rig1's gateway cache through both routers."""
     topo = fleet.topo
+    # Its own recorder per attempt (a re-run starts from a fresh file).
+    recording = fleet.tmp_path / f"control-rig1-{time.monotonic_ns()}.mcap"
+    recorder = topo.start("control", recording.stem, [
+        sys.executable, "-m", "gateway.telemetry", "record", "--out", str(recording), "--zenoh-config",
+        str(fleet.conf / "fleet" / "control.json5"), "--rig-id", "rig1", "--quiet", "--history", "5000"])
+    assert _wait(lambda: recording.exists() and recording.stat().st_size > 0, 30), recorder.log()
+    time.sleep(3.0)  # live rig1 meas flowing into the file before the cut
     rig1_count = lambda: fleet.latest()["counts"].get("rig1", 0)  # noqa: E731
     before = rig1_count()
     t_cut = time.time()
@@ -299,10 +306,10 @@ def test_a_partition_under_the_secure_configs_loses_no_meas(fleet: SecureFleet) 
     t_heal = time.time()
     resumed = _wait(lambda: rig1_count() > before + 25, 15)
     time.sleep(RECOVER_S)  # the recorder's heartbeat notices the gap and queries the cache
-    fleet.recorder.stop(timeout_s=15)
+    recorder.stop(timeout_s=15)
     assert resumed, f"live rig1 meas never came back to the remote host: {fleet.latest()}"
-    rec = _meas_seqs(fleet.recording, "rig1")
-    assert rec, "the control-room recording holds no rig1 meas:\n" + fleet.recorder.log()[-2000:]
+    rec = _meas_seqs(recording, "rig1")
+    assert rec, "the control-room recording holds no rig1 meas:\n" + recorder.log()[-2000:]
     seqs = sorted({s for s, _ in rec})
     missing = sorted(set(range(seqs[0], seqs[-1] + 1)) - set(seqs))
     heal_ns, cut_ns = int(t_heal * 1e9), int(t_cut * 1e9)
