@@ -66,7 +66,7 @@ class FleetDeployment:
     control_listen: Sequence[str]
     control_connect: Sequence[str] = ()
     runtime_secrets_dir: Path | None = None
-    #: Endpoints every rig router also listens on for its own clients (port of its rig endpoint).
+    #: Host every rig router also listens on, and its own clients dial (port of its rig endpoint).
     rig_local_host: str = "127.0.0.1"
     _rig_deps: dict[str, object] = field(default_factory=dict, init=False, repr=False)
 
@@ -83,14 +83,13 @@ class FleetDeployment:
                 router_listen=list(dict.fromkeys([endpoint, f"tls/{self.rig_local_host}:{_port(endpoint)}"])),
                 router_connect=[f"tls/{self.rig_local_host}:{_port(endpoint)}"],
                 runtime_secrets_dir=self.runtime_secrets_dir, fleet=True)
-        # The control room as a "site": validates its endpoints the same way.
+        # The control room as a "site" of its own (its endpoints validated like a rig's; the rig
+        # endpoints it dials were validated above as the rig routers' listen endpoints).
         self._control = rc.RigDeployment(
             rig_id=CONTROL_SITE, secrets_dir=self.fleet_dir / CONTROL_SITE,
             router_listen=list(self.control_listen),
             router_connect=list(self.control_connect or self.control_listen[:1]),
             runtime_secrets_dir=self.runtime_secrets_dir)
-        for endpoint in self.rigs.values():
-            rc.RigDeployment(rig_id=CONTROL_SITE, secrets_dir=self.fleet_dir, router_listen=[endpoint])
 
     def render_control_router(self) -> str:
         dep = self._control
