@@ -118,7 +118,13 @@ def shutdown_bus(bus: can.BusABC) -> None:
 # --- CAN tap --------------------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class TapFrame:
-    """A frame seen on the rig's bus: wall time, rig time (last RIG_CLOCK), decoded signals or None."""
+    """A frame seen on the rig's bus: wall time, rig time (last RIG_CLOCK), decoded signals or None.
+
+    ``wall_s`` is this process's monotonic time when the tap's thread got the frame (late when this
+    process is busy); ``bus_s`` is the frame's bus timestamp (``time.time()`` where it was put on the
+    simrig's virtual bus: the simrig's own frames when it sent them), to order the rig's frames
+    against what another process stamped with the same clock (``state/gateway`` ``wall_t``).
+    """
 
     wall_s: float
     rig_t: float
@@ -127,6 +133,7 @@ class TapFrame:
     name: str | None
     signals: dict[str, float] | None
     counter: int | None
+    bus_s: float = 0.0
 
 
 class CanTap:
@@ -190,7 +197,7 @@ class CanTap:
             self.rig_t = signals["time"]
         with self._lock:
             self.frames.append(TapFrame(time.monotonic(), self.rig_t, msg.arbitration_id, bytes(msg.data), name,
-                                        signals, counter))
+                                        signals, counter, msg.timestamp))
 
     def named(self, name: str, since_wall_s: float = 0.0) -> list[TapFrame]:
         with self._lock:

@@ -6,8 +6,9 @@ one gateway runs through all of them, so the suite pays the processes' start-up 
 client moves the hoist up at 1 mm/s at 50 Hz, stamped with the newest ``meas.t`` it has seen (as a
 controller does), and an operator thread sends ``cmd/reset`` every 0.5 s wall (clears a latched
 drive fault or an e-stop once released; harmless otherwise). Each test waits for its own window to
-end (from the simrig's log), then judges it from the CAN tap (every frame, stamped with the test's
-monotonic clock) and ``state/gateway``:
+end (from the simrig's log), then judges it from the CAN tap and ``state/gateway``, each time taken
+at its source on the one system clock (a frame's bus timestamp, the gateway's ``wall_t``, the
+simrig's stamp on its log line), never by when this busy process received it:
 
 * in the 2 s before the fault the gateway was ACTIVE and the hoist moving (a loaded machine's
   spurious stop just before a fault does not void the window);
@@ -15,12 +16,16 @@ monotonic clock) and ``state/gateway``:
 * the hoist stopped within ``STOP_BOUND_S`` of the fault's first sign on the bus, and stayed
   stopped while the gateway was stopped.
 
+A re-run (pytest-rerunfailures) of a kind does not re-judge the shared recording: it starts a rig
+of its own with only that fault.
+
 The bounds are the issue's: the hoist stops within 1.0 s wall of the fault (issue #9: "within
 1.0 s wall (at speed 1) of the last command"); the measured reactions go to the fault table.
 """
 
 from __future__ import annotations
 
+import contextlib
 import re
 import threading
 import time
@@ -45,9 +50,6 @@ MOVING_M_S = 5e-4
 STOPPED_M_S = 1e-4
 REACTION_BOUND_S = 1.0  # wall
 STOP_BOUND_S = 1.0  # wall
-#: How late the test's CAN tap (a thread of this busy process) may stamp a frame, wall s: the
-#: gateway's reaction can reach the test before the tap has stamped the frame that caused it.
-TAP_SLACK_S = 0.3
 #: The window before a fault in which the gateway must have been ACTIVE with the hoist moving, wall
 #: s (a loaded machine's spurious stop just before a fault does not void the window).
 BEFORE_S = 2.0
@@ -80,22 +82,22 @@ KINDS: tuple[Kind, ...] = (
     Kind("clock-forward", "SAFE_STOP", "rig_clock:jump", latched=True),
     Kind("clock-back", "SAFE_STOP", "rig_clock:jump", latched=True),
 )
-START_S = {k.spec: FIRST_S + i * WINDOW_S for i, k in enumerate(KINDS)}
 
 
-def fault_arg(kind: Kind) -> str:
-    t = START_S[kind.spec]
+def fault_arg(kind: Kind, t: float) -> str:
     return f"{kind.spec}@{t:g}" if kind.latched else f"{kind.spec}@{t:g}+{DURATION_S:g}"
 
 
 class LogWatcher:
-    """Notes the monotonic time at which each of the simrig's "fault ... begins/ends" lines first shows."""
+    """Notes each of the simrig's "fault ... begins/ends" lines: when this process first saw it
+    (monotonic, ``seen``) and the time the simrig stamped on it (``time.time()`` domain, ``logged``)."""
 
-    PATTERN = re.compile(r"fault (\S+) (begins|ends)")
+    PATTERN = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d),(\d{3}) .*fault (\S+) (begins|ends)", re.MULTILINE)
 
     def __init__(self, log_path: Callable[[], str]) -> None:
         self.read = log_path
         self.seen: dict[tuple[str, str], float] = {}
+        self.logged: dict[tuple[str, str], float] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="simrig-log", daemon=True)
         self._thread.start()
@@ -104,7 +106,11 @@ class LogWatcher:
         while not self._stop.wait(0.02):
             now = time.monotonic()
             for m in self.PATTERN.finditer(self.read()):
-                self.seen.setdefault((m.group(1), m.group(2)), now)
+                key = (m.group(3), m.group(4))
+                if key not in self.seen:  # the simrig logs local time (gateway/contract/cli_main.py LOG_FORMAT)
+                    self.logged[key] = time.mktime(time.strptime(m.group(1), "%Y-%m-%d %H:%M:%S")) + \
+                        int(m.group(2)) / 1000.0
+                    self.seen[key] = now
 
     def close(self) -> None:
         self._stop.set()
@@ -131,17 +137,22 @@ class Operator(threading.Thread):
 
 @dataclass
 class Shared:
+    """A running rig with its fault schedule (rig second at which each kind's window starts)."""
+
     rig: RigProcesses
     log: LogWatcher
+    start_s: dict[str, float]
 
 
-@pytest.fixture(scope="module")
-def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Shared]:
+@contextlib.contextmanager
+def running_rig(tmp_dir: Path, kinds: tuple[Kind, ...]) -> Iterator[Shared]:
+    """simrig (with ``kinds`` scheduled one per window from ``FIRST_S``) + gateway + client + operator."""
+    start_s = {k.spec: FIRST_S + i * WINDOW_S for i, k in enumerate(kinds)}
     args: list[str] = []
-    for kind in KINDS:
-        args += ["--fault", fault_arg(kind)]
+    for kind in kinds:
+        args += ["--fault", fault_arg(kind, start_s[kind.spec])]
     opts = RigOptions(speed=SPEED, controller=False, simrig_args=tuple(args), max_wall_s=240.0)
-    rig = RigProcesses(Path(tmp_path_factory.mktemp("rig_kinds")), opts)
+    rig = RigProcesses(tmp_dir, opts)
     sender = operator = log = None
     try:
         rig.start()
@@ -153,7 +164,7 @@ def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Shared]:
         wait_until(lambda: rig.telemetry.gateway_state().get("state") == "ACTIVE", 30.0, "the gateway ACTIVE")
         assert rig.telemetry.rig_t() < FIRST_S - 2.0, \
             f"start-up took until rig time {rig.telemetry.rig_t():.1f} s: the first fault is at {FIRST_S} s"
-        yield Shared(rig, log)
+        yield Shared(rig, log, start_s)
     except BaseException:
         print(rig.logs())
         raise
@@ -168,23 +179,33 @@ def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Shared]:
         rig.close()
 
 
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Shared]:
+    with running_rig(Path(tmp_path_factory.mktemp("rig_kinds")), KINDS) as rig:
+        yield rig
+
+
+#: Kinds already judged on the shared rig. A re-run (pytest-rerunfailures) of one of them must not
+#: re-judge the same recording: it gets a rig of its own with only that fault.
+JUDGED: set[str] = set()
+
+
 # --- judging one window ---------------------------------------------------------------------------
 def clock_steps(frames: list[TapFrame]) -> list[tuple[TapFrame, TapFrame]]:
     return list(zip(frames, frames[1:], strict=False))
 
 
-def onset_wall(kind: Kind, tap_frames: Callable[[str, float], list[TapFrame]], since_wall: float) -> float:
-    """Monotonic time of the fault's first sign on the bus (the tap's arrival stamp)."""
+def onset_frame(kind: Kind, tap_frames: Callable[[str, float], list[TapFrame]], since_wall: float) -> TapFrame:
+    """The fault's first sign on the bus (for a silence: the last frame before it)."""
     spec = kind.spec
     if spec.startswith("status-silent:") or spec == "interlocks-silent":
         name = {"hoist": "HOIST_STATUS", "topdrive": "TOPDRIVE_STATUS", "loadcell": "LOADCELL"}.get(
             spec.partition(":")[2], "INTERLOCKS")
         frames = tap_frames(name, since_wall)
-        gap = next(a for a, b in clock_steps(frames) if b.wall_s - a.wall_s > 0.2)
-        return gap.wall_s  # the last frame before the silence
+        return next(a for a, b in clock_steps(frames) if b.bus_s - a.bus_s > 0.2)  # the last before the silence
     if spec == "clock-stop":
         frames = tap_frames("RIG_CLOCK", since_wall)
-        return next(a for a, b in clock_steps(frames) if b.wall_s - a.wall_s > 0.2).wall_s
+        return next(a for a, b in clock_steps(frames) if b.bus_s - a.bus_s > 0.2)
     predicates: dict[str, tuple[str, Callable[[dict[str, float]], bool]]] = {
         "loadcell-overload": ("LOADCELL", lambda s: s["overload"] >= 0.5),
         "estop-press": ("INTERLOCKS", lambda s: s["estop"] >= 0.5),
@@ -194,12 +215,12 @@ def onset_wall(kind: Kind, tap_frames: Callable[[str, float], list[TapFrame]], s
     }
     if spec in predicates:
         name, pred = predicates[spec]
-        return next(f.wall_s for f in tap_frames(name, since_wall) if f.signals and pred(f.signals))
+        return next(f for f in tap_frames(name, since_wall) if f.signals and pred(f.signals))
     steps = [(a, b) for a, b in clock_steps(tap_frames("RIG_CLOCK", since_wall)) if a.signals and b.signals]
     if spec == "clock-freeze":
-        return next(b.wall_s for a, b in steps if b.signals["time"] == a.signals["time"])  # type: ignore[index]
+        return next(b for a, b in steps if b.signals["time"] == a.signals["time"])  # type: ignore[index]
     sign = 1.0 if spec == "clock-forward" else -1.0
-    return next(b.wall_s for a, b in steps if sign * (b.signals["time"] - a.signals["time"]) > 1.0)  # type: ignore[index]
+    return next(b for a, b in steps if sign * (b.signals["time"] - a.signals["time"]) > 1.0)  # type: ignore[index]
 
 
 def has_reason(kind: Kind, reason: str) -> bool:
@@ -213,47 +234,63 @@ def has_reason(kind: Kind, reason: str) -> bool:
 def judge(shared: Shared, kind: Kind) -> None:
     tel, tap = shared.rig.telemetry, shared.rig.tap
     assert tap is not None
-    t0 = START_S[kind.spec]
-    key = fault_arg(kind)
+    t0 = shared.start_s[kind.spec]
+    key = fault_arg(kind, t0)
     wait_until(lambda: (key, "begins") in shared.log.seen, (t0 + 10.0) / SPEED + 30.0, f"fault {key} to begin")
     if not kind.latched:
         wait_until(lambda: (key, "ends") in shared.log.seen, 30.0, f"fault {key} to end")
-    begun = shared.log.seen[(key, "begins")]
-    time.sleep(1.5)  # the gateway's reaction and recovery, and frames in flight
-    onset = onset_wall(kind, tap.named, begun - 0.5)
-    assert abs(onset - begun) < 0.5, "the fault's sign on the bus is not near the simrig's log line"
+    begun_epoch = shared.log.logged[(key, "begins")]
+    # The simrig's own stamp on its log line, as this process's monotonic time: the watcher thread
+    # of a busy test process may see the line late, and the tap stamps frames late, never early.
+    begun = begun_epoch - (time.time() - time.monotonic())
+    # The gateway's reaction and recovery: 1.5 s after the line by the sources' clocks, and this
+    # process has caught up with both (the tap's thread and the Zenoh callbacks may lag behind).
+    settled = begun_epoch + 1.5
+    wait_until(lambda: tap.frames[-1].bus_s >= settled and tel.gateway_state().get("wall_t", 0.0) >= settled,
+               30.0, "the tap and state/gateway 1.5 s past the fault")
+    first_sign = onset_frame(kind, tap.named, begun - 0.5)
+    # From here on every time is taken at its source, on the one system clock: the frames' bus
+    # stamps (put on the simrig's virtual bus) and state/gateway ``wall_t``, not when this busy
+    # process got round to them (its tap thread and Zenoh callbacks lag, and not by the same).
+    onset = first_sign.bus_s
+    assert abs(onset - begun_epoch) < 0.5, "the fault's sign on the bus is not near the simrig's log line"
 
-    early = onset - TAP_SLACK_S
-    before = [s["state"] for w, s in tel.gateway_states if onset - BEFORE_S <= w < early]
+    states = [s for _, s in tel.gateway_states]  # in the gateway's order of publishing
+    before = [s["state"] for s in states if onset - BEFORE_S <= s["wall_t"] < onset]
     assert "ACTIVE" in before, f"never ACTIVE in the {BEFORE_S} s before the fault: {before}"
-    moving = [f for f in tap.named("HOIST_STATUS", onset - BEFORE_S) if f.wall_s < early]
+    moving = [f for f in tap.named("HOIST_STATUS") if onset - BEFORE_S <= f.bus_s < onset]
     assert any(f.signals and f.signals["velocity"] < -MOVING_M_S for f in moving), "hoist not moving before"
 
-    reacted = next(((w, s) for w, s in tel.gateway_states if w >= early and s["state"] == kind.state
-                    and any(has_reason(kind, r) for r in s["reasons"])), None)
-    seen = [(s["state"], s["reasons"]) for w, s in tel.gateway_states if w >= early][:8]
-    assert reacted is not None, f"no {kind.state} with {kind.reason}; after the fault: {seen}"
-    reaction_s = max(0.0, reacted[0] - onset)
+    i_reacted = next((i for i, s in enumerate(states) if s["wall_t"] >= onset and s["state"] == kind.state
+                      and any(has_reason(kind, r) for r in s["reasons"])), None)
+    seen = [(s["state"], s["reasons"]) for s in states if s["wall_t"] >= onset][:8]
+    assert i_reacted is not None, f"no {kind.state} with {kind.reason}; after the fault: {seen}"
+    reaction_s = states[i_reacted]["wall_t"] - onset
     assert reaction_s <= REACTION_BOUND_S, f"{kind.state} {kind.reason} {reaction_s:.3f} s wall after the fault"
+    # Where the gateway left the stop: its state/gateway ``wall_t`` is stamped before it sends that
+    # cycle's drive frames (gateway/bridge.py), so no motion it commands after the stop reaches the
+    # bus before it. (Judged by when this process received the state, the drive's legitimate
+    # motion after IDLE -> ACTIVE could look as if it happened while stopped.)
+    resumed_wall_t = next((s["wall_t"] for s in states[i_reacted + 1:] if s["state"] in ("IDLE", "ACTIVE")),
+                          states[i_reacted]["wall_t"] + 0.3)
 
     # Hoist stopped: by its status where the drive reports, else by the gateway's command to it.
     if kind.spec == "status-silent:hoist":
-        cmds = tap.named("HOIST_CMD", onset)
+        cmds = [f for f in tap.named("HOIST_CMD") if f.bus_s >= onset]
         stop = next(f for f in cmds if f.signals and (f.signals["enable"] < 0.5
                                                       or abs(f.signals["velocity_setpoint"]) < 1e-6))
-        still_until = reacted[0] + 0.3
-        after = [f for f in cmds if stop.wall_s <= f.wall_s <= still_until]
+        after = [f for f in cmds if f.bus_s >= stop.bus_s and f.bus_s < resumed_wall_t]
         assert all(f.signals and (f.signals["enable"] < 0.5 or abs(f.signals["velocity_setpoint"]) < 1e-6)
                    for f in after), "the gateway commanded motion again while stopped"
     else:
-        status = tap.named("HOIST_STATUS", onset)
+        status = [f for f in tap.named("HOIST_STATUS") if f.bus_s >= onset]
         stop = next(f for f in status if f.signals and abs(f.signals["velocity"]) < STOPPED_M_S)
-        resumed = next((w for w, s in tel.gateway_states if w > reacted[0] and s["state"] in ("IDLE", "ACTIVE")),
-                       reacted[0] + 0.3)
-        after = [f for f in status if stop.wall_s <= f.wall_s < resumed]
-        assert all(f.signals and abs(f.signals["velocity"]) < STOPPED_M_S for f in after), \
-            "the hoist moved again while the gateway was stopped"
-    stop_s = max(0.0, stop.wall_s - onset)
+        after = [f for f in status if stop.bus_s <= f.bus_s < resumed_wall_t]
+        moved = [(round(f.bus_s - resumed_wall_t, 3), f.rig_t, f.signals and f.signals["velocity"])
+                 for f in after if not (f.signals and abs(f.signals["velocity"]) < STOPPED_M_S)]
+        assert not moved, f"the hoist moved again while the gateway was stopped (s before it resumed, rig t, " \
+                          f"velocity): {moved[:5]}"
+    stop_s = max(0.0, stop.bus_s - onset)
     assert stop_s <= STOP_BOUND_S, f"hoist still {stop_s:.3f} s wall after the fault"
     report(f"simrig --fault {kind.spec} (speed {SPEED:g})", reaction_s * SPEED,
            f"{kind.state} `{kind.reason}` {reaction_s * 1000:.0f} ms wall after the first sign on the bus; "
@@ -261,9 +298,18 @@ def judge(shared: Shared, kind: Kind) -> None:
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=[k.spec for k in KINDS])
-def test_fault_kind(shared: Shared, kind: Kind) -> None:
+def test_fault_kind(shared: Shared, kind: Kind, tmp_path: Path) -> None:
+    if kind.spec not in JUDGED:
+        JUDGED.add(kind.spec)
+        judge_and_show(shared, kind)
+        return
+    with running_rig(tmp_path, (kind,)) as own:  # a re-run: a fresh recording, not the failed one again
+        judge_and_show(own, kind)
+
+
+def judge_and_show(rig: Shared, kind: Kind) -> None:
     try:
-        judge(shared, kind)
+        judge(rig, kind)
     except AssertionError:
-        print(shared.rig.logs())
+        print(rig.rig.logs())
         raise
