@@ -34,8 +34,9 @@ bench: $(STAMP)
 soak: $(STAMP)
 	$(PY) -m pytest -m soak -q -s
 
+# The full Zenoh fuzz (10,000 payloads; `make test` publishes 2,500): docs/reliability.md.
 fault: $(STAMP)
-	$(PY) -m pytest -m fault -q -s
+	RIGBUS_ZENOH_FUZZ_EXAMPLES=10000 $(PY) -m pytest -m fault -q -s
 
 security: $(STAMP)
 	$(PY) -m pytest -m security -q -s

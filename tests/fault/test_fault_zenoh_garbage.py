@@ -1,4 +1,8 @@
-"""Zenoh garbage: 10,000 hypothesis-generated payloads on cmd/hoist, cmd/topdrive, cmd/estop, cmd/reset.
+"""Zenoh garbage: hypothesis-generated payloads on cmd/hoist, cmd/topdrive, cmd/estop, cmd/reset.
+
+``make test`` publishes 2,500 payloads, ``make fault`` the full 10,000 (``RIGBUS_ZENOH_FUZZ_EXAMPLES``):
+the test's wall time is hypothesis generating the payloads (~2 ms each on a quiet machine, up to
+~14 ms on a loaded one), not the gateway, which judges each in microseconds.
 
 Published from a real session to a running gateway + simrig (processes): raw bytes, arbitrary
 and deeply nested msgpack, huge payloads, wrong types, NaN/inf and extreme numbers, *fresh*
@@ -15,6 +19,7 @@ ACTIVE, and its watchdog stops it again within watchdog_s.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -28,9 +33,10 @@ from gateway.config import Limits
 from gateway.contract.payloads import HoistCommand, HoistMode, ResetCommand, pack
 from tests.fault.harness import RigProcesses, report, wait_until
 
-pytestmark = [pytest.mark.fault, pytest.mark.timeout(150)]
+#: Payloads published (derandomized: the same first N every run). ``make fault`` sets 10,000.
+EXAMPLES = int(os.environ.get("RIGBUS_ZENOH_FUZZ_EXAMPLES", "2500"))
 
-EXAMPLES = 10_000
+pytestmark = [pytest.mark.fault, pytest.mark.timeout(max(150, EXAMPLES // 40))]
 LIMITS = Limits()
 #: DBC resolution of the setpoints (HOIST_CMD 1e-7 m/s, TOPDRIVE_CMD 0.1 rpm).
 V_RES, RPM_RES = 1e-7, 0.1
