@@ -212,7 +212,7 @@ def load_config(path: str | Path) -> ControllerConfig:
 #: Lab-scale tuning of the WOB+RPM seeker (Article 3's structure; its Table 3 is for a 12 1/4 in
 #: bit at 10^4 kg). MSE gradients on the lab rig are MPa per kg, hence no dead band (k = 0).
 LAB_WOB_RPM_TUNING: dict[str, float] = {
-    "amplitude_wob_kg": 2.0, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
+    "amplitude_wob_kg": 1.0, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
     "gain_wob_kg_s": 0.1, "gain_rpm_s": 0.5, "k_wob_mpa_per_kg": 0.0, "k_rpm_mpa_per_rpm": 0.0,
     "sigma_wob_mpa_per_kg": 2.0, "sigma_rpm_mpa_per_rpm": 0.5, "dt_s": 0.02, "bit_diameter_in": 2.8 / 2.54,
     "safety_factor": 1.0, "kp_kg_per_nm": 0.004, "ki_kg_per_nm_s": 0.01, "reactive_avg_s": 1.0,
@@ -288,6 +288,8 @@ def _warm_first(factory: SeekerFactory) -> SeekerFactory:
         seeker = factory(wob0_kg, rpm0)
         if last and not last[-1].testing:
             return seeker
+        # Both seekers get the WOB staircase: on the lab block the 2-D test (StepTestConfig.lab_2d)
+        # measured worse for the WOB+RPM seeker (docs/bench.md, "WOB+RPM on the lab bench").
         warm = WarmStart(seeker, StepTestConfig.lab())  # type: ignore[arg-type]
         last[:] = [warm]
         return warm

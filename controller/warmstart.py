@@ -101,6 +101,13 @@ class StepTestConfig:
         return cls(step_kg=1000.0, hold_s=120.0, settle_s=60.0, max_levels=12, rpm_step=rpm_step)
 
     @classmethod
+    def lab_2d(cls) -> StepTestConfig:
+        """Lab rig, WOB+RPM seeker (50 Hz): trust region from +-5 kg / +-30 rpm, 12 s per point
+        (6 s settling, as ``lab()``), at most 12 points (<= 144 s), Kesten gains after it."""
+        return cls(step_kg=5.0, rpm_step=30.0, hold_s=12.0, settle_s=6.0, design="trust_region",
+                   max_points=12, kesten=False)
+
+    @classmethod
     def full_scale_2d(cls) -> StepTestConfig:
         """Article 3 plant (WOB+RPM, 1 s steps): trust region from +-1500 kg / +-12 rpm, 60 s per point
         (15 s settling: actuator lags 4 s / 3 s), at most 16 points, re-run on a formation change,

@@ -11,14 +11,16 @@ fixed RPM (a coordinate fit) lands far from it. :class:`TrustRegionTest` steps W
    (at least the six nearest), in coordinates scaled by the radius;
 3. **move** - the model's minimum over the trust box ``centre +- (dW, dR)`` (a 21 x 21 grid, so
    curvature of any sign is handled), inside the a-priori limits and below the WOB ceiling, is
-   held next. If it measures better than the centre (the mean of the centre's holds) it becomes
-   the centre (the radius doubles when the move reached the box edge, up to ``2x``), else the
-   radius halves; a model minimum at the centre itself halves the radius too;
+   held next. If the refitted local model prefers it to the centre (with fewer than six points:
+   if it measured better than the mean of the centre's holds) it becomes the centre (the radius
+   doubles when the move reached the box edge, up to ``2x``), else the radius halves; a model
+   minimum at the centre itself halves the radius too;
 4. stop when the radius falls below ``1/4`` (the first time for a centre held only once, the
    centre is held again and the radius reset to 1/2: one lucky noisy reading does not end the
-   test), after ``max_points`` points, or when a measured torque reaches the limit (that point
-   is dropped and the WOB ceiling set to the highest WOB held without one: the test goes on below). The result is the
-   last model's minimum in the box around the centre (the centre itself without a model).
+   test), after ``max_points`` points, or when a measured torque reaches the limit (that point is
+   dropped, WOB capped at the highest WOB held without a violation, and the test goes on below).
+   The result is the held point with the best mean objective: measured, never extrapolated (a
+   model minimum at the end of a test can sit in a dysfunction zone the points never saw).
 
 Torque safety: a point whose torque, extrapolated linearly in WOB from the measured points,
 reaches ``torque_fraction`` of the limit is never held. Pure: counts ``dt``; no clock.
@@ -263,18 +265,17 @@ class TrustRegionTest:
 
     def _finish(self, reason: str) -> None:
         self.stop_reason = reason if not self.stop_reason.startswith("torque") else f"{self.stop_reason}; {reason}"
-        cand = None
-        if self._fit() is not None:
-            cand = self._candidate_no_shrink()
-        self.result = cand if cand is not None else self.centre
+        self.result = self.best_point() or self.centre
         return None
 
-    def _candidate_no_shrink(self) -> tuple[float, float] | None:
-        radius = self.radius
-        try:
-            return self._candidate()
-        finally:
-            self.radius = radius
+    def best_point(self) -> tuple[float, float] | None:
+        """The held point with the best mean objective (repeated holds of a point averaged)."""
+        means: dict[tuple[float, float], list[float]] = {}
+        for p in self.points:
+            means.setdefault((p.wob_kg, p.rpm), []).append(p.objective)
+        if not means:
+            return None
+        return min(means, key=lambda k: self._sign * float(np.mean(means[k])))
 
     def _clip(self, w: float, r: float) -> tuple[float, float]:
         b = self._box

@@ -201,3 +201,19 @@ def test_settled_samples_remove_a_switch_transient_from_the_gradient() -> None:
 
     assert g_at_flat_optimum(0.0) > 5e-4  # biased upward: the base would creep up
     assert abs(g_at_flat_optimum(60.0)) < 1e-4
+
+
+def test_the_result_is_the_best_measured_point_never_an_extrapolated_model_minimum() -> None:
+    box = Box(0.0, 20000.0, 40.0, 160.0)
+    tr = TrustRegionTest(step_kg=1000.0, step_rpm=8.0, hold_s=3.0, settle_s=1.0, max_points=9,
+                         torque_fraction=1.0, torque_limit_nm=math.inf, maximise=False, centre=(8000.0, 60.0), box=box)
+    target = tr.target
+    while not tr.done:
+        w, r = target
+        # A bowl plus a narrow pit the quadratic cannot see between the points.
+        j = bowl(w, r) + (50.0 if abs(w - W_OPT) < 300.0 and abs(r - R_OPT) < 3.0 else 0.0)
+        nxt = tr.step(j, torque_nm=0.0, dt=1.0)
+        target = nxt if nxt is not None else target
+    held = {(p.wob_kg, p.rpm): p.objective for p in tr.points}
+    assert tr.result in held
+    assert held[tr.result] == min(held.values())  # type: ignore[index]
