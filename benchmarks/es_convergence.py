@@ -5,21 +5,22 @@ adaptation gain; each sees ``J = ROP_kf - mu*WOB`` with the ROP from the same Ka
 noisy block position. Plants: the full-scale rig of Article 1 (8 1/2 in, 150 rpm, 1 s steps,
 ``simrig.fullscale``), the lab rig of Article 2 (concrete A with the founder layer, 200 rpm,
 50 Hz, ``simrig.offline``) and Article 3's extended model (``simrig.extended``, WOB + RPM, MSE,
-with torque/ROP noise added): formation A from Sim 1's start, and "A -> B": formation B from A's
-optimum (the change). Classical ES there is two sine-dithered loops (WOB, RPM) on the same MSE.
+with torque/ROP noise added): formation A from Sim 1's start, and "A -> B": A's optimum, then the
+rock turns to B (see below). Classical ES there is two sine-dithered loops (WOB, RPM) on the MSE.
 "Reached" (``t95``) = the plant's true static ``J`` at the seeker's base (WOB0, and RPM0 on
 Article 3; never the dithered setpoint) is within 5 % of the way from the start to the optimum
 and stays there for the next ``DWELL_PERIODS`` (5) dither periods (Article 1: 1200 s, lab: 200 s,
-Article 3: 600 s); the first such time counts. Also printed (``to-end``): the older criterion,
-"stays there until the end of the run", which on a noisy plant measures the last excursion of the
-dithering base and so grows with the run length. Same criterion for every method. The ratio is
-classical / proposed (> 1: the proposed ES is faster); ``warm/classical`` is the time of the proposed
-ES with the warm start (:mod:`controller.warmstart`: a WOB step test inside the limits, a local
-quadratic, ES from its optimum; on Article 3 the 2-D trust-region design of
-:mod:`controller.warmstart2d`, re-run when the formation guard sees the change) over classical ES.
-Every time counts from the first seeker step (A -> B: from the change), so the warm start's step
-test is included in its time. "A -> B" drills formation A from A's optimum for ``AB_PRE_S`` s
-(windows, filters and guard settled), then the rock turns to B under every method at the same time.
+Article 3: 600 s) or to the end of the run if that comes first; the first such time counts.
+Also printed (``to-end``): the older criterion, "stays there until the end of the run", which on
+a noisy plant measures the last excursion of the dithering base and so grows with the run length.
+Same criterion for every method. The ratio is classical / proposed (> 1: the proposed ES is
+faster); ``warm/classical`` is the time of the proposed ES with the warm start over classical ES
+(:mod:`controller.warmstart`: a WOB step test inside the limits, a local quadratic, ES from its
+optimum; on Article 3 the 2-D trust-region design of :mod:`controller.warmstart2d`, re-run when
+the formation guard sees the change). Every time counts from the first seeker step (A -> B: from
+the change), so the warm start's step test is included in its time. "A -> B" drills formation A
+from A's optimum for ``AB_PRE_S`` s (windows, filters and guard settled), then the rock turns to
+B under every method at the same time.
 
     .venv/bin/python benchmarks/es_convergence.py [--seeds 5] [--max-s 9000] [--lab-max-s 700]
 """
@@ -67,14 +68,15 @@ DWELL_PERIODS = 5
 def t95_of(ok: list[bool], dwell_steps: int, dt_s: float) -> tuple[float, float]:
     """(dwell t95, to-end t95) in s from a per-step "within 95 %" trace; nan when never.
 
-    Dwell: the first step from which the next ``dwell_steps`` steps are all within (the run must
-    last that long). To-end: the first step after which every step is within.
+    Dwell: the first step from which the next ``dwell_steps`` steps are all within, or all the
+    steps to the end of the run if fewer are left (a lab run ends with the block). To-end: the
+    first step after which every step is within.
     """
     dwell = to_end = math.nan
     run = 0
     for k in range(len(ok) - 1, -1, -1):  # backwards: run = within-streak starting at k
         run = run + 1 if ok[k] else 0
-        if run >= dwell_steps:
+        if run >= min(dwell_steps, len(ok) - k):
             dwell = k * dt_s
         if run == len(ok) - k:
             to_end = k * dt_s

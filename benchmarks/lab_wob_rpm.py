@@ -34,9 +34,9 @@ PILOT_M, START_ABOVE_M = 0.05, 0.001
 
 
 def run(seed: int, warm: bool, overrides: dict[str, float],
-        max_s: float) -> tuple[float, float, float, float, float, float]:
+        max_s: float) -> tuple[float, float, float, float, float, float, float]:
     """(final WOB0, final RPM0, rig s of OPTIMIZE, rig s to the end, max 1 s torque, % of OPTIMIZE
-    with the 1 s torque above the limit) of one offline bench run."""
+    with the 1 s torque above the limit, lowest WOB0 of the last 100 s of OPTIMIZE) of one run."""
     cfg = config_from_dict({"seeker": {"kind": "wob_rpm", "preset": "article3_lab", "wob0_kg": 15.0, "rpm": 200.0,
                                        "warm_start": warm, "overrides": overrides},
                             "program": {"target_depth_m": 0.5}})  # fmt: skip
@@ -51,6 +51,7 @@ def run(seed: int, warm: bool, overrides: dict[str, float],
     t_opt = t_end = 0.0
     torque_1s = MovingAverage(int(round(1.0 / rig.config.dt_s)))
     t_max = over = 0.0
+    recent: list[tuple[float, float]] = []
     for k in range(int(max_s / rig.config.dt_s)):
         s = rig.step()
         cmd = program.step(_measurement(s, k, rig.tare_kg), s.t_s - t_prev)
@@ -64,12 +65,14 @@ def run(seed: int, warm: bool, overrides: dict[str, float],
             st = program.status
             w0, r0 = st.wob0_kg, st.rpm0
             t_opt += rig.config.dt_s
+            recent.append((s.t_s, w0))
             t_max = max(t_max, tq)
             over += rig.config.dt_s if tq > LAB_WOB_RPM_TORQUE_LIMIT_NM else 0.0
         t_end = s.t_s
         if program.phase in (Phase.DONE, Phase.HALTED):
             break
-    return w0, r0, t_opt, t_end, t_max, 100.0 * over / max(t_opt, 1e-9)
+    low = min((w for t, w in recent if t >= t_end - 100.0), default=w0)
+    return w0, r0, t_opt, t_end, t_max, 100.0 * over / max(t_opt, 1e-9), low
 
 
 def main() -> None:
@@ -88,12 +91,13 @@ def main() -> None:
     gaps = []
     for seed in range(1, args.seeds + 1):
         t0 = time.perf_counter()
-        w, r, t_opt, t_end, t_max, over = run(seed, args.warm_start, overrides, args.max_s)
+        w, r, t_opt, t_end, t_max, over, low = run(seed, args.warm_start, overrides, args.max_s)
         mse = lab_objective(CONCRETE_A, True, "mse", w, r)
         gap = 100.0 * (mse - best.objective) / best.objective
         gaps.append(gap)
         print(f"  seed {seed}: end of OPTIMIZE WOB0 {w:.2f} kg, RPM0 {r:.1f}: MSE {mse:.2f} MPa, gap {gap:.2f} %"
-              f"  ({t_opt:.0f} s in OPTIMIZE, {t_end:.0f} s rig; 1 s torque max {t_max:.2f} N.m, above the limit"
+              f"  (lowest WOB0 of the last 100 s {low:.2f} kg;"
+              f" {t_opt:.0f} s in OPTIMIZE, {t_end:.0f} s rig; 1 s torque max {t_max:.2f} N.m, above the limit"
               f" {over:.1f} % of OPTIMIZE)  [{time.perf_counter() - t0:.1f} s wall]", flush=True)
     print(f"  gap mean {np.mean(gaps):.2f} %, worst {max(gaps):.2f} % (bench goal: within 5 %)")
 

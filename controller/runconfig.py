@@ -215,7 +215,7 @@ LAB_WOB_RPM_TUNING: dict[str, float] = {
     "amplitude_wob_kg": 1.0, "amplitude_rpm": 10.0, "period_wob_s": 40.0, "period_rpm_s": 20.0,
     "gain_wob_kg_s": 0.1, "gain_rpm_s": 0.5, "k_wob_mpa_per_kg": 0.0, "k_rpm_mpa_per_rpm": 0.0,
     "sigma_wob_mpa_per_kg": 2.0, "sigma_rpm_mpa_per_rpm": 0.5, "dt_s": 0.02, "bit_diameter_in": 2.8 / 2.54,
-    "safety_factor": 1.0, "kp_kg_per_nm": 0.004, "ki_kg_per_nm_s": 0.01, "reactive_avg_s": 1.0,
+    "safety_factor": 1.0, "kp_kg_per_nm": 0.002, "ki_kg_per_nm_s": 0.005, "reactive_avg_s": 1.0,
 }  # fmt: skip
 #: Lab rig input limits used unless [seeker] overrides them (the top drive stalls near 50 kg).
 LAB_WOB_MAX_KG = 45.0
