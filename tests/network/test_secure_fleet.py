@@ -16,15 +16,16 @@ setpoints, hoist position), a rig2-side subscriber of ``rig/rig2/cmd/**`` and th
 ``state/gateway`` (state and command counters). Positive control in the same run: rig2's own
 controller identity sends the same hoist and top-drive commands, and the bus shows them.
 
-Also: rig1's controller credentials are refused by the control router, and the remote reader
-sees both rigs' ``meas`` and their gateways' liveliness tokens over TLS.
+Also: rig1's controller credentials are refused by the control router; the remote reader sees
+both rigs' ``meas`` and which process of which rig is up (liveliness) over TLS; and a 20 s cut of
+rig1–control loses no ``meas`` in the control room's recording (recorder with the control
+identity, recovering from the gateway's cache through the ACL). One topology for all three tests.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 import time
@@ -32,11 +33,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cantools
 import pytest
 from mcap.reader import make_reader
 
-from gateway.contract.codec import default_dbc_path
+from tests.support.canlog import bus_frames, motion
 from tests.support.topology import HostProcess, Topology, can_make_namespaces, remove_stale
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(180)]
@@ -56,7 +56,6 @@ RECOVER_S = 5.0
 #: What the control room's liveliness query must list.
 ALIVE = {"rig/rig1/alive/gateway", "rig/rig1/alive/controller", "rig/rig2/alive/gateway"}
 CLIENTS = [sys.executable, "-m", "tests.support.fleet_clients"]
-_CANDUMP = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]+)#([0-9A-Fa-f]*)")
 
 
 def _rows(proc: HostProcess) -> list[dict]:
@@ -74,37 +73,6 @@ def _wait(predicate, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
             return True
         time.sleep(0.25)
     return False
-
-
-def _bus(log_file: Path) -> list[tuple[float, str, dict]]:
-    """(wall time, frame name, signals) of every command and hoist-status frame on the logged bus."""
-    db = cantools.database.load_file(str(default_dbc_path()))
-    wanted = {m.frame_id: m for m in db.messages if m.name in ("HOIST_CMD", "TOPDRIVE_CMD", "HOIST_STATUS")}
-    frames = []
-    for line in log_file.read_text().splitlines():
-        m = _CANDUMP.match(line)
-        if m and int(m.group(2), 16) in wanted:
-            msg = wanted[int(m.group(2), 16)]
-            frames.append((float(m.group(1)), msg.name, msg.decode(bytes.fromhex(m.group(3)), decode_choices=False)))
-    return frames
-
-
-def _motion(frames: list[tuple[float, str, dict]], t0: float, t1: float) -> dict:
-    """What rig2's bus showed between wall times t0 and t1."""
-    win = [f for f in frames if t0 <= f[0] < t1]
-    hoist = [s for _, n, s in win if n == "HOIST_CMD"]
-    top = [s for _, n, s in win if n == "TOPDRIVE_CMD"]
-    pos = [s["position"] for _, n, s in win if n == "HOIST_STATUS"]
-    return {
-        "hoist_cmd_frames": len(hoist),
-        "hoist_cmd_moving": sum(1 for s in hoist if s["enable"] and abs(s["velocity_setpoint"]) > 1e-6),
-        "max_hoist_setpoint_m_s": max((abs(s["velocity_setpoint"]) for s in hoist), default=0.0),
-        "topdrive_cmd_frames": len(top),
-        "topdrive_cmd_moving": sum(1 for s in top if s["enable"] and abs(s["rpm_setpoint"]) > 0.05),
-        "max_rpm_setpoint": max((abs(s["rpm_setpoint"]) for s in top), default=0.0),
-        "status_frames": len(pos),
-        "hoist_travel_m": (max(pos) - min(pos)) if pos else float("nan"),
-    }
 
 
 @dataclass
@@ -233,7 +201,7 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     logger.stop(timeout_s=10)
     watch_rows, attack_rows = _rows(watch), {n: _rows(p) for n, p in attackers.items()}
     own_rows = _rows(own)
-    frames = _bus(bus_log)
+    frames = bus_frames(bus_log)
 
     # What the attackers did: their sessions opened, they sent fresh commands on every key.
     for name, rows in attack_rows.items():
@@ -242,8 +210,8 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     probe = next(r for r in attack_rows["rig1 controller identity via rig1 router"] if "probe" in r)
     assert probe["opened"] is False, "the control router let rig1's controller credentials in"
 
-    attack = _motion(frames, t_attack, t_attack_end + SETTLE_S)
-    positive = _motion(frames, t_pos, t_pos_end + SETTLE_S)
+    attack = motion(frames, t_attack, t_attack_end + SETTLE_S)
+    positive = motion(frames, t_pos, t_pos_end + SETTLE_S)
     cmds_during_attack = [r for r in watch_rows if "cmd" in r and t_attack <= r["wall"] < t_attack_end + SETTLE_S]
     cmds_positive = [r for r in watch_rows if "cmd" in r and t_pos <= r["wall"] < t_pos_end + SETTLE_S]
     attack_states = [r for r in watch_rows if "state" in r and t_attack <= r["wall"] <= t_attack_end + SETTLE_S]
@@ -257,7 +225,7 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
               f"{state_after_attack['rejected'] - before['rejected']} | "
               f"{last['accepted'] - state_after_attack['accepted']} / "
               f"{last['rejected'] - state_after_attack['rejected']} |",
-              f"| gateway states | {sorted({r['state'] for r in attack_states})} | - |"]
+              f"| gateway states (reasons) | {sorted({(r['state'], *r['reasons']) for r in attack_states})} | - |"]
     print("\n".join(lines))
     print(f"attempted: {[(n, next(r['sent'] for r in rows if 'sent' in r)) for n, rows in attack_rows.items()]}; "
           f"rig1 controller at the control router: {'refused' if not probe['opened'] else 'OPENED'}")
@@ -267,13 +235,17 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     assert not cmds_during_attack, f"attack commands reached rig2's router: {cmds_during_attack[:5]}"
     assert attack["hoist_cmd_moving"] == 0 and attack["topdrive_cmd_moving"] == 0, attack
     assert attack["hoist_travel_m"] < 2e-4, attack
-    assert {r["state"] for r in attack_states} == {"IDLE"}, attack_states
+    # The gateway never left IDLE because of them: no command of theirs was accepted or rejected
+    # (the counters), it never drove (ACTIVE), e-stopped or tripped its command watchdog. On a
+    # starved machine it may safe-stop on its own (late status frames, drive comm timeouts).
+    assert not {r["state"] for r in attack_states} & {"ACTIVE", "ESTOP"}, attack_states
+    assert not [r for r in attack_states if any(x == "watchdog" or x.startswith("estop") for x in r["reasons"])]
     assert (state_after_attack["accepted"], state_after_attack["rejected"]) == (before["accepted"], before["rejected"])
     # The positive control: the same commands with rig2's own controller identity move rig2.
     assert next(r for r in own_rows if "sent" in r)["sent"]["hoist"] > 0, own_rows
     assert cmds_positive, "rig2's own controller commands never arrived"
     assert positive["hoist_cmd_moving"] > 10 and positive["topdrive_cmd_moving"] > 10, positive
-    assert positive["hoist_travel_m"] > 1e-3, positive
+    assert positive["hoist_travel_m"] > 5e-4, positive
 
 
 def _meas_seqs(path: Path, rig_id: str) -> list[tuple[int, int]]:

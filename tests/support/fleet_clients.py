@@ -144,7 +144,7 @@ def watch(args: argparse.Namespace) -> int:
         s = telemetry(sample.payload.to_bytes())
         c = s["counters"]
         out(state=s["state"], wall=time.time(), t=s["t"], accepted=sum(c["commands_accepted"].values()),
-            rejected=int(c["commands_rejected_total"]), reasons=s.get("reasons"))
+            rejected=int(c["commands_rejected_total"]), reasons=[str(x) for x in s.get("reasons") or []])
 
     subs = [session.declare_subscriber(f"{keys.root}/cmd/**", on_cmd),
             session.declare_subscriber(keys.state_gateway, on_state)]
