@@ -80,7 +80,9 @@ def _dashboard_in_chromium(proc: subprocess.Popen[bytes], tmp_path: Path) -> tup
 
 @pytest.mark.slow
 def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
-    proc = _bench(tmp_path, "--speed", "10", "--duration", "150")
+    # 100 s of rig time (lock-step: the same run every time): tare, tag (~29 s), ramps, 27 s of
+    # EXCITE from 72.5 s, which is what the initial ROP is measured on.
+    proc = _bench(tmp_path, "--speed", "10", "--duration", "100")
     raw, seen = _dashboard_in_chromium(proc, tmp_path)
     out = raw.decode()
     if seen is not None:
@@ -113,11 +115,10 @@ def test_short_bench_drills_and_writes_the_run_folder(tmp_path: Path) -> None:
     # test; on a loaded machine re-run once before concluding anything).
     assert (proc.returncode, summary["final_phase"], summary["faults"]) == (0, "done", []), \
         (proc.returncode, summary["final_phase"], summary["faults"])
-    # 150 s of rig time: tared, tagged and ramped to WOB0.
-    assert {"tag_bottom", "ramp_rpm", "ramp_wob"} <= set(summary["phases_t_s"])
+    # Tared, tagged, ramped to WOB0 and exciting: the initial ROP is measured.
+    assert {"tag_bottom", "ramp_rpm", "ramp_wob", "excite"} <= set(summary["phases_t_s"])
     assert summary["wob0_initial_kg"] == 15.0
-    if summary["rop_initial_m_h"] is not None:
-        assert 1.0 < summary["rop_initial_m_h"] < 3.0  # ~3 cm/min at 15 kg in concrete A
+    assert summary["rop_initial_m_h"] is not None and 1.0 < summary["rop_initial_m_h"] < 3.0  # ~3 cm/min at 15 kg
     with open(run / "run.csv", newline="") as f:
         header = next(csv.reader(f))
     assert {"t", "wob_kg", "block_pos_m", "phase", "wob0_kg", "rop_m_h"} <= set(header)
