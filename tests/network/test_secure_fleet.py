@@ -166,7 +166,8 @@ def test_the_control_room_reads_both_rigs_and_their_liveliness(fleet: SecureFlee
 def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: SecureFleet) -> None:
     topo, conf, env, watch, logger = fleet.topo, fleet.conf, fleet.env, fleet.watch, fleet.logger
     bus_log, states = fleet.bus_log, fleet.states
-    assert _wait(lambda: bool(states()) and states()[-1]["state"] == "IDLE", 30), watch.log()[-2000:]
+    # Idle (first run), or at rest after a safe stop (a re-run, after this test's positive control).
+    assert _wait(lambda: bool(states()) and states()[-1]["state"] in ("IDLE", "SAFE_STOP"), 30), watch.log()[-2000:]
     assert _wait(lambda: "Connected to RemoteBus" in logger.log() or bus_log.exists(), 20), logger.log()
 
     # --- the attack: rig1's controller identity and the control identity, at once.
@@ -235,11 +236,13 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     assert not cmds_during_attack, f"attack commands reached rig2's router: {cmds_during_attack[:5]}"
     assert attack["hoist_cmd_moving"] == 0 and attack["topdrive_cmd_moving"] == 0, attack
     assert attack["hoist_travel_m"] < 2e-4, attack
-    # The gateway never left IDLE because of them: no command of theirs was accepted or rejected
-    # (the counters), it never drove (ACTIVE), e-stopped or tripped its command watchdog. On a
-    # starved machine it may safe-stop on its own (late status frames, drive comm timeouts).
+    # The gateway never left its state because of them: no command of theirs was accepted or
+    # rejected (the counters), it never drove (ACTIVE), e-stopped or newly tripped its command
+    # watchdog. On a starved machine it may safe-stop on its own (late status frames, drive comm
+    # timeouts): not the attack's doing.
     assert not {r["state"] for r in attack_states} & {"ACTIVE", "ESTOP"}, attack_states
-    assert not [r for r in attack_states if any(x == "watchdog" or x.startswith("estop") for x in r["reasons"])]
+    assert not [r for r in attack_states if any((x == "watchdog" or x.startswith("estop"))
+                                                 and x not in before["reasons"] for x in r["reasons"])], attack_states
     assert (state_after_attack["accepted"], state_after_attack["rejected"]) == (before["accepted"], before["rejected"])
     # The positive control: the same commands with rig2's own controller identity move rig2.
     assert next(r for r in own_rows if "sent" in r)["sent"]["hoist"] > 0, own_rows
