@@ -34,8 +34,16 @@ def first(frames: list[TapFrame], predicate: Callable[[TapFrame], bool]) -> TapF
 
 
 def check_drive_timeout(tap: CanTap, wall_cut_s: float, fault: str) -> float:
-    """Both drives trip comm_timeout within DRIVE_TIMEOUT_S of the last command frame; hoist stops."""
-    time.sleep(0.1)  # frames still in flight when the process died
+    """Both drives trip comm_timeout within DRIVE_TIMEOUT_S of the last command frame; hoist stops.
+
+    ``wall_cut_s``: this process's monotonic time just before the cut. Whether a command frame
+    came after the cut is judged by its bus timestamp (``time.time()`` where the simrig's server
+    put it on its bus), not by when this busy process's tap got round to it.
+    """
+    cut_epoch = wall_cut_s + (time.time() - time.monotonic())
+    # Frames still in flight when the process died, and the tap's own backlog: wait until the tap
+    # holds what the simrig sent 0.1 s after the cut.
+    wait_until(lambda: bool(tap.frames) and tap.frames[-1].bus_s >= cut_epoch + 0.1, 10.0, "the tap past the cut")
     cmds = tap.named("HOIST_CMD")
     assert cmds, "the gateway never commanded the hoist"
     t_last = cmds[-1].rig_t
@@ -47,7 +55,7 @@ def check_drive_timeout(tap: CanTap, wall_cut_s: float, fault: str) -> float:
     h_trip = first(hoist, lambda f: bool(int(f.signals["fault"]) & COMM_TIMEOUT_BIT))  # type: ignore[index]
     td_trip = first(topdrive, lambda f: bool(int(f.signals["fault"]) & COMM_TIMEOUT_BIT))  # type: ignore[index]
     # No command frame reached the bus after the cut (else the timeout would not be ours).
-    assert all(f.wall_s <= wall_cut_s + 0.05 for f in tap.named("HOIST_CMD", wall_cut_s))
+    assert all(f.bus_s <= cut_epoch + 0.05 for f in tap.named("HOIST_CMD", wall_cut_s))
     reaction_s = max(h_trip.rig_t, td_trip.rig_t) - t_last
     assert reaction_s <= DRIVE_TIMEOUT_S + 1e-6, f"drives tripped {reaction_s * 1000:.0f} ms rig after the last frame"
     h_still = first(hoist, lambda f: f.rig_t >= h_trip.rig_t and abs(f.signals["velocity"]) < HOIST_STOPPED_M_S)  # type: ignore[index]

@@ -64,8 +64,13 @@ def send_reset(rig: RigProcesses, seq: int) -> None:
 
 
 def hoist_enabled_after(rig: RigProcesses, wall_s: float) -> list[float]:
+    """Rig times of HOIST_CMD frames with enable = 1 put on the bus after ``wall_s`` (this process's
+    monotonic time), by their bus timestamps: the tap of a busy test process may receive a frame
+    sent before ``wall_s`` after it."""
     assert rig.tap is not None
-    return [f.rig_t for f in rig.tap.named("HOIST_CMD", wall_s) if f.signals and f.signals["enable"] >= 0.5]
+    epoch = wall_s + (time.time() - time.monotonic())
+    return [f.rig_t for f in rig.tap.named("HOIST_CMD", wall_s - 5.0)
+            if f.bus_s >= epoch and f.signals and f.signals["enable"] >= 0.5]
 
 
 def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -> None:
@@ -113,9 +118,13 @@ def test_estop_waits_for_explicit_reset(make_rig: Callable[..., RigProcesses]) -
     held = [f for f in rig.tap.named("HOIST_CMD", wall_settled) if f.wall_s < wall_reset and f.signals]
     assert len(held) >= 50 * (t_reset - stop.t - 1.0) * 0.5, f"only {len(held)} HOIST_CMD frames while held"
     assert all(f.signals["enable"] < 0.5 for f in held)
-    # ... and the first state other than ESTOP came only after the reset was sent
-    left = [w for w, st in tel.gateway_states if w >= wall_estop and st.get("state") != "ESTOP"]
-    assert left and min(left) >= wall_reset, "the gateway left ESTOP before cmd/reset"
+    # ... and the first state other than ESTOP after its ESTOP (in the gateway's order of publishing,
+    # stamped by its clock) came only after the reset was sent
+    states = [st for w, st in tel.gateway_states if w >= wall_estop]
+    first_estop = next(i for i, st in enumerate(states) if st.get("state") == "ESTOP")
+    left = [st["wall_t"] for st in states[first_estop:] if st.get("state") != "ESTOP"]
+    reset_epoch = wall_reset + (time.time() - time.monotonic())
+    assert left and min(left) >= reset_epoch, "the gateway left ESTOP before cmd/reset"
 
 
 def test_estop_latch_survives_a_gateway_restart(make_rig: Callable[..., RigProcesses]) -> None:

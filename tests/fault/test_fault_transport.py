@@ -59,7 +59,9 @@ def test_can_transport_outage_and_reconnect(make_rig: Callable[..., RigProcesses
            f"LINK_LOST, can.link_up false, outage cause {lost['can_outages'][-1]['cause'][:40]!r}")
 
     time.sleep(OUTAGE_WALL_S)
-    assert all(s["state"] == "LINK_LOST" for s in tel.gateway_states_since(wall_cut + 0.2))
+    # Judged by the gateway's own stamp (wall_t), not by when this busy process received a state.
+    cut_epoch = wall_cut + (time.time() - time.monotonic())
+    assert all(s["state"] == "LINK_LOST" for _, s in tel.gateway_states if s["wall_t"] >= cut_epoch + 0.2)
     wall_back = time.monotonic()
     t_back = tap.rig_t
     rig.start_transport()
@@ -69,13 +71,14 @@ def test_can_transport_outage_and_reconnect(make_rig: Callable[..., RigProcesses
     # Back, but not moving: safe stop, then IDLE; the stale commands keep being rejected.
     wait_until(lambda: tel.gateway_state().get("state") == "IDLE", 30.0, "gateway IDLE after the outage")
     rejected_before = stale_count(tel.gateway_state())
-    time.sleep(0.5)
-    assert stale_count(tel.gateway_state()) > rejected_before, "stale commands were not rejected"
+    # The stand-in keeps publishing its stale commands (a thread of this busy process): some arrive.
+    wait_until(lambda: stale_count(tel.gateway_state()) > rejected_before, 5.0, "stale commands rejected")
     stale.stop()
     states_after = [s["state"] for s in tel.gateway_states_since(wall_back)]
     assert "ACTIVE" not in states_after, states_after
     down_after = [f for f in tap.named("HOIST_CMD", wall_back) if f.signals and f.signals["velocity_setpoint"] > 0]
     assert not down_after, f"{len(down_after)} lowering frames after the reconnect without a fresh command"
+    wait_until(lambda: bool(tap.named("HOIST_CMD", wall_back)), 10.0, "the tap to see the reconnected gateway")
     t_reconnect = min(f.rig_t for f in tap.named("HOIST_CMD", wall_back))
     report(f"CAN transport back after {OUTAGE_WALL_S * rig.opts.speed:.0f} s rig: reconnect, safe stop, wait",
            t_reconnect - t_back,
