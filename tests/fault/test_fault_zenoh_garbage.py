@@ -33,7 +33,7 @@ from gateway.config import Limits
 from gateway.contract.payloads import HoistCommand, HoistMode, ResetCommand, pack
 from tests.fault.harness import RigProcesses, report, wait_until
 
-#: Payloads published (derandomized: the same first N every run). ``make fault`` sets 10,000.
+#: Payloads published (derandomized: the same ones every run for a given count). ``make fault`` sets 10,000.
 EXAMPLES = int(os.environ.get("RIGBUS_ZENOH_FUZZ_EXAMPLES", "2500"))
 
 pytestmark = [pytest.mark.fault, pytest.mark.timeout(max(150, EXAMPLES // 40))]
