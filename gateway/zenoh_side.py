@@ -47,6 +47,8 @@ class GatewayEndpoints:
     def __init__(self, session: zenoh.Session, keys: RigKeys, publish: PublishConfig) -> None:
         self.session, self.keys, self.publish = session, keys, publish
         self._declared: list[Any] = []
+        #: The ``alive/gateway`` liveliness token: while it is declared, others see the gateway up.
+        self.alive_token: Any = None
         self._meas: Any = None
         self._state: Any = None
 
@@ -65,7 +67,7 @@ class GatewayEndpoints:
         self._declared.append(s.liveliness().declare_subscriber(
             k.alive_controller, lambda sample: handlers.controller_alive(sample.kind == zenoh.SampleKind.PUT),
             history=True))
-        self._declared.append(s.liveliness().declare_token(k.alive_gateway))
+        self.alive_token = s.liveliness().declare_token(k.alive_gateway)
 
     def _declare_meas_publisher(self, enc: zenoh.Encoding) -> Any:
         """The ``meas`` publisher: with a bounded cache of past samples, so subscribers recover a partition.
@@ -92,8 +94,8 @@ class GatewayEndpoints:
         self._state.put(payload)
 
     def undeclare(self) -> None:
-        for entity in [*self._declared, self._meas, self._state]:
+        for entity in [*self._declared, self.alive_token, self._meas, self._state]:
             if entity is not None:
                 entity.undeclare()
         self._declared.clear()
-        self._meas = self._state = None
+        self.alive_token = self._meas = self._state = None

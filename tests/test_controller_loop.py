@@ -148,10 +148,10 @@ def test_gateway_token_gone_halts_and_its_return_resumes(loop_rig: LoopRig) -> N
     lr = loop_rig
     lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
     gw = lr.rig.gateway
-    gw._token.undeclare()  # as if the gateway process vanished (its token goes with it)
+    gw.endpoints.alive_token.undeclare()  # as if the gateway process vanished (its token goes with it)
     lr.step_until(lambda: lr.program.phase is Phase.HALTED, max_steps=500)
     assert lr.program.status.reason == "gateway liveliness token gone"
-    gw._token = lr.rig.gw_session.liveliness().declare_token(lr.rig.keys.alive_gateway)
+    gw.endpoints.alive_token = lr.rig.gw_session.liveliness().declare_token(lr.rig.keys.alive_gateway)
     lr.step_until(lambda: lr.program.phase is Phase.TAG_BOTTOM, max_steps=2000)
     assert lr.loop.stats.resumes == 1
 
