@@ -13,14 +13,13 @@ the security suite.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.support.topology import Topology, can_make_namespaces, remove_stale
+from tests.support.topology import Topology, can_make_namespaces, json_lines, remove_stale, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(240)]
 
@@ -45,19 +44,6 @@ REMOTE_CLIENT = (
     "    time.sleep(0.5)\n"
     "s.close()\n"
 )
-
-
-def _status_lines(log: str) -> list[dict]:
-    return [json.loads(line) for line in log.splitlines() if line.startswith("{")]
-
-
-def _wait(predicate, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.25)
-    return False
 
 
 @pytest.mark.skipif(not OK, reason=f"cannot make network namespaces here: {WHY}")
@@ -88,12 +74,12 @@ def test_two_rigs_through_one_control_room(tmp_path: Path) -> None:
         assert topo.wait_log(remote, "READY", 60), remote.log()
 
         def latest() -> dict:
-            lines = _status_lines(remote.log())
+            lines = json_lines(remote.log())
             return lines[-1] if lines else {"counts": {}, "alive": []}
 
         both_alive = {"rig/rig1/alive/gateway", "rig/rig2/alive/gateway"}
-        assert _wait(lambda: both_alive <= set(latest()["alive"]) and
-                     all(latest()["counts"].get(r, 0) > 100 for r in ("rig1", "rig2")), 60), (
+        assert wait_until(lambda: both_alive <= set(latest()["alive"]) and
+                          all(latest()["counts"].get(r, 0) > 100 for r in ("rig1", "rig2")), 60), (
             f"remote saw {latest()}\n{gateways['rig1'].log()[-1500:]}\n{gateways['rig2'].log()[-1500:]}")
         before = latest()["counts"]
         time.sleep(2.0)
@@ -102,8 +88,8 @@ def test_two_rigs_through_one_control_room(tmp_path: Path) -> None:
             assert after[rig] - before[rig] > 50, f"{rig}'s meas stopped reaching the remote host: {before} {after}"
         # A gateway that stops leaves the fleet's liveliness at once; the other rig is untouched.
         gateways["rig2"].stop(timeout_s=10)
-        assert _wait(lambda: "rig/rig2/alive/gateway" not in latest()["alive"], 15), latest()
+        assert wait_until(lambda: "rig/rig2/alive/gateway" not in latest()["alive"], 15), latest()
         assert "rig/rig1/alive/gateway" in latest()["alive"]
         c1 = latest()["counts"]["rig1"]
-        assert _wait(lambda: latest()["counts"]["rig1"] > c1 + 50, 10), "rig1 stopped when rig2's gateway did"
+        assert wait_until(lambda: latest()["counts"]["rig1"] > c1 + 50, 10), "rig1 stopped when rig2's gateway did"
         remote.stop()

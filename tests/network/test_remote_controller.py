@@ -11,14 +11,13 @@ the gateway directly, through the cut).
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.support.topology import Topology, can_make_namespaces, remove_stale
+from tests.support.topology import Topology, can_make_namespaces, json_lines, remove_stale
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(300)]
 
@@ -55,10 +54,6 @@ RIG_WATCHER = (
 )
 
 
-def _rows(log: str) -> list[list]:
-    return [json.loads(line) for line in log.splitlines() if line.startswith("[")]
-
-
 @pytest.mark.skipif(not OK, reason=f"cannot make network namespaces here: {WHY}")
 def test_a_cut_between_controller_and_gateway_safe_stops_and_resumes_by_re_tagging(tmp_path: Path) -> None:
     remove_stale()
@@ -83,11 +78,11 @@ def test_a_cut_between_controller_and_gateway_safe_stops_and_resumes_by_re_taggi
         assert topo.wait_log(watcher, "READY", 60), watcher.log()
 
         def phases_since(t_wall: float) -> list[str]:
-            return [r[2] for r in _rows(watcher.log()) if r[0] == "c" and r[1] >= t_wall]
+            return [r[2] for r in json_lines(watcher.log(), "[") if r[0] == "c" and r[1] >= t_wall]
 
         deadline = time.monotonic() + 150
         while time.monotonic() < deadline:
-            rows = _rows(watcher.log())
+            rows = json_lines(watcher.log(), "[")
             ctl = [r for r in rows if r[0] == "c"]
             meas = [r for r in rows if r[0] == "m"]
             if ctl and ctl[-1][2] in ("excite", "optimize") and meas and meas[-1][3] == "ACTIVE":
@@ -109,7 +104,7 @@ def test_a_cut_between_controller_and_gateway_safe_stops_and_resumes_by_re_taggi
                 ok = True
                 break
             time.sleep(0.5)
-        rows = _rows(watcher.log())
+        rows = json_lines(watcher.log(), "[")
         log = controller.log()
     meas = [r for r in rows if r[0] == "m"]
     stop = next((r for r in meas if r[1] >= t_cut and r[3] == "SAFE_STOP"), None)

@@ -37,7 +37,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tests.support.canlog import bus_frames, motion
-from tests.support.topology import HostProcess, Topology, can_make_namespaces, remove_stale
+from tests.support.topology import HostProcess, Topology, can_make_namespaces, json_lines, remove_stale, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.timeout(180)]
 
@@ -58,23 +58,6 @@ ALIVE = {"rig/rig1/alive/gateway", "rig/rig1/alive/controller", "rig/rig2/alive/
 CLIENTS = [sys.executable, "-m", "tests.support.fleet_clients"]
 
 
-def _rows(proc: HostProcess) -> list[dict]:
-    rows = []
-    for line in proc.log().splitlines():
-        if line.startswith("{"):
-            rows.append(json.loads(line))
-    return rows
-
-
-def _wait(predicate, timeout_s: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.25)
-    return False
-
-
 @dataclass
 class SecureFleet:
     """The running fleet: hosts, rendered configs and the long-running observers."""
@@ -90,11 +73,11 @@ class SecureFleet:
 
     def latest(self) -> dict:
         """The remote reader's newest view: meas counts per rig and liveliness tokens."""
-        rows = [r for r in _rows(self.remote) if "counts" in r]
+        rows = [r for r in json_lines(self.remote.log()) if "counts" in r]
         return rows[-1] if rows else {"counts": {}, "alive": []}
 
     def states(self) -> list[dict]:
-        return [r for r in _rows(self.watch) if "state" in r]
+        return [r for r in json_lines(self.watch.log()) if "state" in r]
 
 
 @pytest.fixture(scope="module")
@@ -146,8 +129,8 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureFleet]:
                                                         str(conf / "fleet" / "control.json5"), "--duration", "180"],
                             env=env)
         f = SecureFleet(topo, conf, env, remote, watch, logger, bus_log, tmp_path)
-        assert _wait(lambda: set(f.latest()["alive"]) >= ALIVE and
-                     all(f.latest()["counts"].get(r, 0) > 50 for r in ("rig1", "rig2")), 90), (
+        assert wait_until(lambda: set(f.latest()["alive"]) >= ALIVE and
+                          all(f.latest()["counts"].get(r, 0) > 50 for r in ("rig1", "rig2")), 90), (
             f"the remote reader (control identity) saw {f.latest()}\n{remote.log()[-2000:]}\n{control.log()[-2000:]}")
         print(f"\nremote reader (control identity): meas per rig {f.latest()['counts']}, alive {f.latest()['alive']}")
         yield f
@@ -159,7 +142,7 @@ def test_the_control_room_reads_both_rigs_and_their_liveliness(fleet: SecureFlee
     view = fleet.latest()
     assert set(view["alive"]) >= ALIVE and "rig/rig2/alive/controller" not in view["alive"], view
     before = view["counts"]
-    assert _wait(lambda: all(fleet.latest()["counts"][r] > before[r] + 50 for r in ("rig1", "rig2")), 10), (
+    assert wait_until(lambda: all(fleet.latest()["counts"][r] > before[r] + 50 for r in ("rig1", "rig2")), 10), (
         before, fleet.latest())
 
 
@@ -167,8 +150,9 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     topo, conf, env, watch, logger = fleet.topo, fleet.conf, fleet.env, fleet.watch, fleet.logger
     bus_log, states = fleet.bus_log, fleet.states
     # Idle (first run), or at rest after a safe stop (a re-run, after this test's positive control).
-    assert _wait(lambda: bool(states()) and states()[-1]["state"] in ("IDLE", "SAFE_STOP"), 30), watch.log()[-2000:]
-    assert _wait(lambda: "Connected to RemoteBus" in logger.log() or bus_log.exists(), 20), logger.log()
+    at_rest = wait_until(lambda: bool(states()) and states()[-1]["state"] in ("IDLE", "SAFE_STOP"), 30)
+    assert at_rest, watch.log()[-2000:]
+    assert wait_until(lambda: "Connected to RemoteBus" in logger.log() or bus_log.exists(), 20), logger.log()
 
     # --- the attack: rig1's controller identity and the control identity, at once.
     every = "hoist,topdrive,program,estop,reset"
@@ -186,7 +170,7 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
             "--keys", every, "--duration", str(ATTACK_S)], env=env),
     }
     for name, proc in attackers.items():
-        assert _wait(lambda p=proc: not p.alive(), 60), f"{name} did not finish:\n{proc.log()}"
+        assert wait_until(lambda p=proc: not p.alive(), 60), f"{name} did not finish:\n{proc.log()}"
     t_attack_end = time.time()
     time.sleep(SETTLE_S)
     state_after_attack = states()[-1]
@@ -196,12 +180,12 @@ def test_a_rig_cannot_be_moved_from_another_rig_or_the_control_room(fleet: Secur
     own = topo.start("rig2", "rig2-own-controller", [
         *CLIENTS, "send", "--config", str(conf / "rig2" / "controller.json5"), "--rig", "rig2",
         "--keys", "hoist,topdrive", "--duration", str(POSITIVE_S)], env=env)
-    assert _wait(lambda: not own.alive(), 60), own.log()
+    assert wait_until(lambda: not own.alive(), 60), own.log()
     t_pos_end = time.time()
     time.sleep(SETTLE_S)
     logger.stop(timeout_s=10)
-    watch_rows, attack_rows = _rows(watch), {n: _rows(p) for n, p in attackers.items()}
-    own_rows = _rows(own)
+    watch_rows, attack_rows = json_lines(watch.log()), {n: json_lines(p.log()) for n, p in attackers.items()}
+    own_rows = json_lines(own.log())
     frames = bus_frames(bus_log)
 
     # What the attackers did: their sessions opened, they sent fresh commands on every key.
@@ -270,7 +254,7 @@ def test_a_partition_under_the_secure_configs_loses_no_meas(fleet: SecureFleet) 
     recorder = topo.start("control", recording.stem, [
         sys.executable, "-m", "gateway.telemetry", "record", "--out", str(recording), "--zenoh-config",
         str(fleet.conf / "fleet" / "control.json5"), "--rig-id", "rig1", "--quiet", "--history", "5000"])
-    assert _wait(lambda: recording.exists() and recording.stat().st_size > 0, 30), recorder.log()
+    assert wait_until(lambda: recording.exists() and recording.stat().st_size > 0, 30), recorder.log()
     time.sleep(3.0)  # live rig1 meas flowing into the file before the cut
     rig1_count = lambda: fleet.latest()["counts"].get("rig1", 0)  # noqa: E731
     before = rig1_count()
@@ -279,7 +263,7 @@ def test_a_partition_under_the_secure_configs_loses_no_meas(fleet: SecureFleet) 
     time.sleep(CUT_S)
     topo.heal("rig1", "control")
     t_heal = time.time()
-    resumed = _wait(lambda: rig1_count() > before + 25, 15)
+    resumed = wait_until(lambda: rig1_count() > before + 25, 15)
     time.sleep(RECOVER_S)  # the recorder's heartbeat notices the gap and queries the cache
     recorder.stop(timeout_s=15)
     assert resumed, f"live rig1 meas never came back to the remote host: {fleet.latest()}"

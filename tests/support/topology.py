@@ -14,16 +14,17 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import json
 import os
 import shutil
 import signal
 import subprocess
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 #: Every namespace this harness creates starts with this (so cleanup can find leftovers).
 PREFIX = "rbnet"
@@ -216,3 +217,18 @@ class Topology:
 
     def namespaces(self) -> list[str]:
         return list(self._made)
+
+
+def json_lines(log: str, opener: str = "{") -> list[Any]:
+    """The JSON values a host process printed one per line (lines starting with ``opener``)."""
+    return [json.loads(line) for line in log.splitlines() if line.startswith(opener)]
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.25) -> bool:
+    """Poll ``predicate`` until it holds (True) or ``timeout_s`` of wall time passed (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return False
