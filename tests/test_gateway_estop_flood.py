@@ -90,9 +90,18 @@ def test_a_reset_sent_before_the_estop_does_not_clear_it() -> None:
 
 
 class SmallQueueGateway(Gateway):
-    """A short main queue, so one Python flooder (sharing the GIL with the gateway) keeps it full."""
+    """A short main queue and a slowed frame handler, so the flood keeps the queue full on any machine.
+
+    Without the delay a quiet machine's gateway drains a one-thread Python flood as fast as it
+    comes (0 events dropped), and the test would not test a full queue.
+    """
 
     QUEUE_SIZE = 64
+    FRAME_DELAY_S = 0.0005
+
+    def _handle_frame(self, msg: can.Message) -> None:
+        time.sleep(self.FRAME_DELAY_S)  # releases the GIL: the flooder and the CAN reader run on
+        super()._handle_frame(msg)
 
 
 def test_estop_during_a_can_flood_with_threads() -> None:
