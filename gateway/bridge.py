@@ -115,7 +115,9 @@ class Gateway:
         self._estop_arrival = -1  # arrival number of the last active e-stop handled
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.endpoints = GatewayEndpoints(session, self.keys, cfg.publish)
+        # One meas per RIG_CLOCK cycle: the DBC's GenMsgCycleTime sizes the meas history cache.
+        self.endpoints = GatewayEndpoints(session, self.keys, cfg.publish,
+                                          meas_rate_hz=1.0 / self.codec.cycle_time_s("RIG_CLOCK"))
         self.clock = RigClockSource(cfg.link)
         self._state_seq = 0
         self._t0_mono = time.monotonic()

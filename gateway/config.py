@@ -118,7 +118,7 @@ class PublishConfig:
     """Zenoh publication rates."""
 
     state_hz: float = 5.0  # state/gateway rate (wall), >= 2 Hz by contract
-    #: ``meas`` samples kept by the gateway's publisher cache, in rig seconds at 50 Hz (0: none).
+    #: ``meas`` kept by the gateway's publisher cache, in rig seconds (at the DBC's RIG_CLOCK rate, 50 Hz; 0: none).
     #: A recorder cut off by a network partition asks for the samples it missed when the link
     #: heals (Zenoh advanced publisher/subscriber); a cut longer than this loses the oldest ones.
     meas_history_s: float = 60.0

@@ -26,9 +26,6 @@ from gateway.config import PublishConfig
 from gateway.contract.keys import RigKeys
 from gateway.contract.payloads import ENCODING
 
-#: ``meas`` samples per rig second: one per RIG_CLOCK cycle (rig.dbc GenMsgCycleTime 20 ms).
-MEAS_RATE_HZ = 50.0
-
 
 @dataclass(frozen=True)
 class Handlers:
@@ -44,8 +41,9 @@ class Handlers:
 class GatewayEndpoints:
     """Declared on :meth:`declare`, undeclared on :meth:`undeclare`."""
 
-    def __init__(self, session: zenoh.Session, keys: RigKeys, publish: PublishConfig) -> None:
-        self.session, self.keys, self.publish = session, keys, publish
+    def __init__(self, session: zenoh.Session, keys: RigKeys, publish: PublishConfig, meas_rate_hz: float) -> None:
+        """``meas_rate_hz``: ``meas`` samples per rig second (one per RIG_CLOCK cycle of the DBC), sizes the cache."""
+        self.session, self.keys, self.publish, self.meas_rate_hz = session, keys, publish, meas_rate_hz
         self._declared: list[Any] = []
         #: The ``alive/gateway`` liveliness token: while it is declared, others see the gateway up.
         self.alive_token: Any = None
@@ -72,11 +70,11 @@ class GatewayEndpoints:
     def _declare_meas_publisher(self, enc: zenoh.Encoding) -> Any:
         """The ``meas`` publisher: with a bounded cache of past samples, so subscribers recover a partition.
 
-        The cache (``publish.meas_history_s`` at 50 Hz) answers the queries of advanced subscribers
+        The cache (``publish.meas_history_s`` at ``meas_rate_hz``) answers the queries of advanced subscribers
         (``python -m gateway.telemetry record``) that detected a gap through the heartbeat; plain
         subscribers see an ordinary publisher. A cache of 0 declares a plain publisher.
         """
-        samples = int(round(self.publish.meas_history_s * MEAS_RATE_HZ))
+        samples = int(round(self.publish.meas_history_s * self.meas_rate_hz))
         if samples <= 0:
             return self.session.declare_publisher(self.keys.meas, encoding=enc,
                                                   congestion_control=zenoh.CongestionControl.DROP, express=True)
